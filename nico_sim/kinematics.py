@@ -1,0 +1,189 @@
+"""Forward and inverse kinematics of the right arm, from the URDF parsed by yourdfpy.
+
+yourdfpy reads the joint chain (origins, axes, limits) from ``torso`` to the tool centre
+``r_grasp_point``; forward kinematics here is the product of those transforms in numpy
+(tens of microseconds, so inverse kinematics can iterate freely), and a test checks it
+against yourdfpy's own forward kinematics and PyBullet's link poses.
+
+Inverse kinematics: damped least squares on position (and optionally the hand's pointing
+direction and palm normal), joint limits enforced by clamping, a few seeded restarts.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import yourdfpy
+
+from . import urdf_builder as ub
+
+ARM_JOINTS: tuple[str, ...] = ("r_shoulder_z", "r_shoulder_y", "r_arm_x", "r_elbow_y", "r_wrist_z", "r_wrist_x")
+TOOL_LINK = "r_grasp_point"
+BASE_LINK = "chair"
+
+
+def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
+    x, y, z = axis
+    c, s = np.cos(angle), np.sin(angle)
+    C = 1.0 - c
+    return np.array(
+        [
+            [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+            [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class IKResult:
+    q: np.ndarray  # the 6 arm joint angles, rad
+    position_error: float  # metres, tool centre to target
+    direction_error: float  # radians between the hand's forward axis and the asked direction
+
+
+class ArmKinematics:
+    """Kinematic chain chair -> ... -> r_grasp_point of the NICO-like URDF."""
+
+    def __init__(self, urdf_path: Path = ub.ROBOT_URDF):
+        self.urdf = yourdfpy.URDF.load(str(urdf_path), build_scene_graph=True, load_meshes=False)
+        joints_by_child = {j.child: j for j in self.urdf.robot.joints}
+        chain = []
+        link = TOOL_LINK
+        while link != BASE_LINK:
+            j = joints_by_child[link]
+            chain.append(j)
+            link = j.parent
+        chain.reverse()
+        # fold fixed joints into the next revolute joint's origin
+        self._origins: list[np.ndarray] = []
+        self._axes: list[np.ndarray] = []
+        names = []
+        pending = np.eye(4)
+        for j in chain:
+            pending = pending @ np.asarray(j.origin if j.origin is not None else np.eye(4), dtype=float)
+            if j.type == "revolute":
+                self._origins.append(pending)
+                self._axes.append(np.asarray(j.axis, dtype=float))
+                names.append(j.name)
+                pending = np.eye(4)
+        self._tool = pending
+        if tuple(names) != ARM_JOINTS:
+            raise ValueError(f"arm chain {names} differs from the expected {ARM_JOINTS}")
+        self.lower = np.array([j.limit.lower for j in chain if j.type == "revolute"])
+        self.upper = np.array([j.limit.upper for j in chain if j.type == "revolute"])
+
+    def frames(self, q: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        """World (chair) frames of the six joints after rotation, and the tool frame."""
+        T = np.eye(4)
+        out = []
+        for origin, axis, angle in zip(self._origins, self._axes, q):
+            T = T @ origin
+            R = np.eye(4)
+            R[:3, :3] = _rot(axis, angle)
+            T = T @ R
+            out.append(T)
+        return out, T @ self._tool
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """4x4 pose of the tool centre in the chair (base) frame."""
+        return self.frames(q)[1]
+
+    def _jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        frames, tool = self.frames(q)
+        p = tool[:3, 3]
+        Jp = np.zeros((3, 6))
+        Jw = np.zeros((3, 6))
+        for i, (T, axis) in enumerate(zip(frames, self._axes)):
+            w = T[:3, :3] @ axis
+            Jw[:, i] = w
+            Jp[:, i] = np.cross(w, p - T[:3, 3])
+        return tool, np.vstack([Jp, Jw])
+
+    def ik(
+        self,
+        target: np.ndarray,
+        forward: np.ndarray | None = None,
+        down: np.ndarray | None = None,
+        q0: np.ndarray | None = None,
+        orientation_weight: float = 1.0,
+        iterations: int = 200,
+        restarts: int = 4,
+        seed: int = 0,
+    ) -> IKResult:
+        """Joint angles that put the tool centre at ``target`` (base frame, metres).
+
+        ``forward``: wanted direction of the fingers (hand z axis); ``down``: wanted
+        direction of the hand's y axis (across the palm, down in the zero pose). Both are
+        soft goals weighted by ``orientation_weight``; position has priority.
+        """
+        target = np.asarray(target, dtype=float)
+        rng = np.random.default_rng(seed)
+        starts = [np.clip(q0 if q0 is not None else np.zeros(6), self.lower, self.upper)]
+        starts += [rng.uniform(self.lower, self.upper) for _ in range(restarts)]
+        best: IKResult | None = None
+        for start in starts:
+            res = self._solve(start, target, forward, down, orientation_weight, iterations)
+            score = res.position_error + 0.01 * res.direction_error
+            if best is None or score < best.position_error + 0.01 * best.direction_error:
+                best = res
+            if res.position_error < 5e-4 and (forward is None or res.direction_error < 0.1):
+                break
+        assert best is not None
+        return best
+
+    @staticmethod
+    def _priority_step(tool, J, target, forward, down, w, lam) -> np.ndarray:
+        Jp, Jw = J[:3], J[3:]
+        ep = target - tool[:3, 3]
+        Jp_pinv = Jp.T @ np.linalg.inv(Jp @ Jp.T + lam * lam * np.eye(3))
+        dq = Jp_pinv @ ep
+        eo = []
+        for want, col in ((forward, 2), (down, 1)):
+            if want is not None:
+                want_n = np.asarray(want, float) / np.linalg.norm(want)
+                eo.append(np.cross(tool[:3, col], want_n))
+        if eo:
+            Jo = np.vstack([Jw] * len(eo)) * w
+            e_o = np.concatenate(eo) * w
+            N = np.eye(6) - Jp_pinv @ Jp
+            JoN = Jo @ N
+            dq2 = JoN.T @ np.linalg.solve(JoN @ JoN.T + 0.05 * np.eye(JoN.shape[0]), e_o - Jo @ dq)
+            dq = dq + N @ dq2
+        return dq
+
+    def _solve(self, q, target, forward, down, w, iterations) -> IKResult:
+        """Task-priority damped least squares: position first, hand orientation in its null space."""
+        q = q.copy()
+        lam = 0.01
+        for _ in range(iterations):
+            tool, J = self._jacobian(q)
+            free = np.ones(6)
+            for _ in range(3):  # joints pinned at a limit and pushed outward drop out of the solve
+                dq = self._priority_step(tool, J * np.concatenate([free, free])[None, :6], target, forward, down, w, lam)
+                out = ((q + dq < self.lower) & (dq < 0)) | ((q + dq > self.upper) & (dq > 0))
+                out &= free.astype(bool)
+                if not out.any():
+                    break
+                free[out] = 0.0
+            step = np.linalg.norm(dq)
+            if step > 0.2:
+                dq *= 0.2 / step
+            q = np.clip(q + dq, self.lower, self.upper)
+            if step < 1e-7:
+                break
+        tool = self.fk(q)
+        pos_err = float(np.linalg.norm(target - tool[:3, 3]))
+        dir_err = 0.0
+        if forward is not None:
+            f = np.asarray(forward, float) / np.linalg.norm(forward)
+            dir_err = float(np.arccos(np.clip(tool[:3, 2] @ f, -1.0, 1.0)))
+        return IKResult(q, pos_err, dir_err)
+
+
+@lru_cache(maxsize=1)
+def arm_kinematics() -> ArmKinematics:
+    """The arm's kinematics from the shipped URDF (parsed once per process)."""
+    return ArmKinematics()

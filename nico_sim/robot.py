@@ -1,0 +1,145 @@
+"""The robot handle: the 10 EMIL motors commanded like Dynamixel servos, and their readings.
+
+A motor takes a goal position (rad) with a speed limit (rad/s) and a torque limit (N m),
+as Dynamixel servos take goal position, moving speed and torque limit. A finger motor
+drives all segments of its finger(s) to the same curl with its own torque shared among
+them, like a tendon: a segment that meets an object stops there while the others go on,
+and the motor's torque reading (the sum over its segments) shows the resistance.
+"""
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+
+from . import urdf_builder as ub
+from .kinematics import ARM_JOINTS, arm_kinematics
+from .motors import EMIL_MOTORS, MOTORS, MX64, motor_spec
+
+POSITION_GAIN = 0.25
+VELOCITY_GAIN = 1.0
+DEFAULT_SPEED = {"MX-64": 1.5, "SR-SEED56": 2.0}  # rad/s, a calm default
+DEFAULT_TORQUE = {"MX-64": ub.MX64_EFFORT, "SR-SEED56": ub.HAND_EFFORT}
+
+# Where the right hand rests in the home pose, relative to the marked spot (metres):
+# closer to the robot and to its right, on the table.
+HOME_HAND_OFFSET = (-0.04, -0.08, 0.03)
+
+
+class MotorLimitError(ValueError):
+    """A goal position outside the motor's joint range."""
+
+
+class Robot:
+    """Handle on the NICO-like robot body in a PyBullet client."""
+
+    def __init__(self, bc, body_id: int):
+        self.bc = bc
+        self.body = body_id
+        n = bc.getNumJoints(body_id)
+        self.joint_index: dict[str, int] = {}
+        self.link_index: dict[str, int] = {}
+        for i in range(n):
+            info = bc.getJointInfo(body_id, i)
+            self.joint_index[info[1].decode()] = i
+            self.link_index[info[12].decode()] = i
+        self._motor_joints = {m: [self.joint_index[j] for j in MOTORS[m].joints] for m in EMIL_MOTORS}
+        self._all_joints = [i for m in EMIL_MOTORS for i in self._motor_joints[m]]
+        self.goals: dict[str, float] = {m: 0.0 for m in EMIL_MOTORS}
+
+    # --- commands ------------------------------------------------------------------------
+    def command(self, motor: str, position: float, speed: float | None = None, torque: float | None = None) -> None:
+        """Goal position (rad; for a finger motor the curl of each segment, 0 open, negative closed)."""
+        spec = motor_spec(motor)
+        if not (spec.lower - 1e-9 <= position <= spec.upper + 1e-9) or not math.isfinite(position):
+            raise MotorLimitError(
+                f"motor {motor}: target {position:.4g} rad outside its range [{spec.lower:.4g}, {spec.upper:.4g}] rad"
+            )
+        speed = DEFAULT_SPEED[spec.servo] if speed is None else float(speed)
+        torque = DEFAULT_TORQUE[spec.servo] if torque is None else float(torque)
+        if speed <= 0 or torque <= 0:
+            raise ValueError(f"motor {motor}: speed and torque must be positive, got {speed}, {torque}")
+        joints = self._motor_joints[motor]
+        per_joint = torque / len(joints)
+        for j in joints:
+            self.bc.setJointMotorControl2(
+                self.body, j, self.bc.POSITION_CONTROL, targetPosition=position, targetVelocity=0.0,
+                force=per_joint, maxVelocity=speed, positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN,
+            )
+        self.goals[motor] = position
+
+    def command_many(self, goals: Mapping[str, float], speed: float | None = None, torque: float | None = None) -> None:
+        for m, q in goals.items():
+            self.command(m, q, speed, torque)
+
+    def reset(self, positions: Mapping[str, float]) -> None:
+        """Teleport motors to positions (rad) and hold them there."""
+        for m, q in positions.items():
+            self.command(m, q)
+            for j in self._motor_joints[m]:
+                self.bc.resetJointState(self.body, j, q, 0.0)
+
+    # --- readings ------------------------------------------------------------------------
+    def _states(self):
+        return self.bc.getJointStates(self.body, self._all_joints)
+
+    def read(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions (rad), velocities (rad/s) and applied torques (N m) of the 10 motors.
+
+        A finger motor reads the mean curl and mean speed of its segments and the sum of
+        their torques.
+        """
+        states = self._states()
+        pos = np.empty(len(EMIL_MOTORS))
+        vel = np.empty(len(EMIL_MOTORS))
+        tau = np.empty(len(EMIL_MOTORS))
+        k = 0
+        for i, m in enumerate(EMIL_MOTORS):
+            n = len(self._motor_joints[m])
+            s = states[k : k + n]
+            k += n
+            pos[i] = sum(x[0] for x in s) / n
+            vel[i] = sum(x[1] for x in s) / n
+            tau[i] = sum(x[3] for x in s)
+        return pos, vel, tau
+
+    def joint_angles(self, names: tuple[str, ...]) -> np.ndarray:
+        return np.array([self.bc.getJointState(self.body, self.joint_index[n])[0] for n in names])
+
+    def link_pose(self, link: str) -> tuple[np.ndarray, np.ndarray]:
+        """World position and quaternion (x, y, z, w) of a link's URDF frame."""
+        st = self.bc.getLinkState(self.body, self.link_index[link], computeForwardKinematics=1)
+        return np.array(st[4]), np.array(st[5])
+
+    # --- poses ---------------------------------------------------------------------------
+    def head_goal_towards(self, point: np.ndarray) -> dict[str, float]:
+        """head_z, head_y that point the eyes' midpoint at a world point."""
+        neck = np.array([0.0, 0.0, ub.SEAT_HEIGHT + ub.NECK_XYZ_IN_TORSO[2]])
+        eye_height = ub.HEAD_CENTER_ABOVE_NECK + ub.EYE_XYZ_IN_HEAD[2]
+        d = np.asarray(point, float) - neck
+        yaw = math.atan2(d[1], d[0])
+        horiz = math.hypot(d[0], d[1])
+        # pitch so that the eyes' forward ray (the eyes sit above and in front of the pivot) hits it
+        pitch = math.atan2(-d[2], horiz)
+        for _ in range(5):
+            c, s = math.cos(pitch), math.sin(pitch)
+            ex, ez = ub.EYE_XYZ_IN_HEAD[0], eye_height
+            eye = np.array([ex * c + ez * s, 0.0, -ex * s + ez * c])
+            pitch = math.atan2(-(d[2] - eye[2]), horiz - eye[0])
+        lo_z, hi_z = ub.HEAD_JOINT_LIMITS["head_z"]
+        lo_y, hi_y = ub.HEAD_JOINT_LIMITS["head_y"]
+        return {"head_z": float(np.clip(yaw, lo_z, hi_z)), "head_y": float(np.clip(pitch, lo_y, hi_y))}
+
+    def home_pose(self, marked_spot: np.ndarray) -> dict[str, float]:
+        """EMIL's start pose: right hand open, resting on the table, eyes on the marked spot."""
+        target = np.asarray(marked_spot, float) + np.array(HOME_HAND_OFFSET)
+        res = arm_kinematics().ik(target, forward=(1.0, 0.0, -0.15), down=(0.0, 0.0, -1.0), seed=1)
+        pose = dict(zip(ARM_JOINTS, (float(x) for x in res.q)))
+        pose.update({"r_indexfingers_x": 0.0, "r_thumb_x": 0.0})
+        pose.update(self.head_goal_towards(marked_spot))
+        return pose
+
+
+def is_mx64(motor: str) -> bool:
+    return motor_spec(motor).servo == MX64
