@@ -1,0 +1,50 @@
+"""Placing an object on the marked spot like a human would: about 1 cm and a few degrees off.
+
+The variation is drawn from the seed given; the object is put down resting on the table
+top (its lowest point 0.5 mm above it) and left to settle.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .builder import BuiltObject, build
+from .catalog import object_spec
+
+POSITION_SIGMA = 0.006  # m, per horizontal axis (clipped at 1.5 cm): "about 1 cm"
+YAW_SIGMA = math.radians(6.0)  # clipped at 15 degrees
+DROP_CLEARANCE = 0.0005
+SETTLE_STEPS = 120  # 0.5 s at 240 Hz
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where the human put the object: the offset from the marked spot and the yaw."""
+
+    dx: float
+    dy: float
+    yaw: float
+
+
+def draw_placement(seed: int) -> Placement:
+    """The seeded placement variation."""
+    rng = np.random.default_rng(seed)
+    dx, dy = np.clip(rng.normal(0.0, POSITION_SIGMA, 2), -0.015, 0.015)
+    yaw = float(np.clip(rng.normal(0.0, YAW_SIGMA), -math.radians(15), math.radians(15)))
+    return Placement(float(dx), float(dy), yaw)
+
+
+def spawn(world, name: str, seed: int, settle: bool = True) -> BuiltObject:
+    """Build ``name`` on the world's marked spot with the seeded placement and let it settle."""
+    spec = object_spec(name)
+    pl = draw_placement(seed)
+    spot = world.marked_spot
+    obj = build(world.bc, spec, (spot[0] + pl.dx, spot[1] + pl.dy, spot[2] + 0.2), pl.yaw)
+    lo = min(world.bc.getAABB(obj.body, link)[0][2] for link in obj.links)
+    pos, orn = world.bc.getBasePositionAndOrientation(obj.body)
+    world.bc.resetBasePositionAndOrientation(obj.body, (pos[0], pos[1], pos[2] - (lo - spot[2]) + DROP_CLEARANCE), orn)
+    if settle:
+        world.step(SETTLE_STEPS)
+    return obj
