@@ -19,6 +19,10 @@ import yourdfpy
 
 from . import urdf_builder as ub
 
+# points kept above the table: (joint frame, fraction of the way to the next joint frame):
+# the elbow, the middle of the forearm, the wrist roll joint and the wrist bend joint
+FLOOR_POINTS = ((3, 0.0), (3, 0.5), (4, 0.0), (5, 0.0))
+FOREARM_CLEARANCE = 0.03  # m: their link radius plus a margin
 ARM_JOINTS: tuple[str, ...] = ("r_shoulder_z", "r_shoulder_y", "r_arm_x", "r_elbow_y", "r_wrist_z", "r_wrist_x")
 TOOL_LINK = "r_grasp_point"
 BASE_LINK = "chair"
@@ -72,6 +76,7 @@ class ArmKinematics:
         self._tool = pending
         if tuple(names) != ARM_JOINTS:
             raise ValueError(f"arm chain {names} differs from the expected {ARM_JOINTS}")
+        self.floor_edge_x = ub.TABLE_CENTER_XY[0] - ub.TABLE_TOP_SIZE[0] / 2
         self.lower = np.array([j.limit.lower for j in chain if j.type == "revolute"])
         self.upper = np.array([j.limit.upper for j in chain if j.type == "revolute"])
 
@@ -108,6 +113,7 @@ class ArmKinematics:
         forward: np.ndarray | None = None,
         down: np.ndarray | None = None,
         q0: np.ndarray | None = None,
+        floor_z: float | None = None,
         orientation_weight: float = 1.0,
         iterations: int = 200,
         restarts: int = 4,
@@ -118,69 +124,106 @@ class ArmKinematics:
         ``forward``: wanted direction of the fingers (hand z axis); ``down``: wanted
         direction of the hand's y axis (across the palm, down in the zero pose). Both are
         soft goals weighted by ``orientation_weight``; position has priority.
+        ``floor_z``: a plane (the table top) that elbow and wrist must stay above, by their
+        radius plus a margin (``FOREARM_CLEARANCE``); it ranks with the position.
         """
         target = np.asarray(target, dtype=float)
         rng = np.random.default_rng(seed)
         starts = [np.clip(q0 if q0 is not None else np.zeros(6), self.lower, self.upper)]
         starts += [rng.uniform(self.lower, self.upper) for _ in range(restarts)]
         best: IKResult | None = None
+        best_score = np.inf
         for start in starts:
-            res = self._solve(start, target, forward, down, orientation_weight, iterations)
-            score = res.position_error + 0.01 * res.direction_error
-            if best is None or score < best.position_error + 0.01 * best.direction_error:
-                best = res
-            if res.position_error < 5e-4 and (forward is None or res.direction_error < 0.1):
+            if forward is not None or down is not None:
+                # reach the position first (robust), then turn the hand from there
+                start = self._solve(start, target, None, None, floor_z, orientation_weight, iterations // 4)[0].q
+            res, floor_miss = self._solve(start, target, forward, down, floor_z, orientation_weight, iterations)
+            score = res.position_error + 0.01 * res.direction_error + 10.0 * floor_miss
+            if score < best_score:
+                best, best_score = res, score
+            if res.position_error < 5e-4 and floor_miss < 1e-4 and (forward is None or res.direction_error < 0.1):
                 break
         assert best is not None
         return best
 
-    @staticmethod
-    def _priority_step(tool, J, target, forward, down, w, lam) -> np.ndarray:
-        Jp, Jw = J[:3], J[3:]
-        ep = target - tool[:3, 3]
-        Jp_pinv = Jp.T @ np.linalg.inv(Jp @ Jp.T + lam * lam * np.eye(3))
-        dq = Jp_pinv @ ep
+    def _floor_rows(self, frames: list[np.ndarray], floor_z: float) -> tuple[np.ndarray, np.ndarray]:
+        """Rows (z-Jacobians) and errors of the forearm points that sit below the floor.
+
+        The floor is the table top: it begins at the table's near edge, so points in front
+        of the robot's body (x below the edge) may go lower.
+        """
+        rows, errs = [], []
+        for k, frac in FLOOR_POINTS:
+            p = frames[k][:3, 3] if frac == 0.0 else (1 - frac) * frames[k][:3, 3] + frac * frames[k + 1][:3, 3]
+            if p[0] < self.floor_edge_x:
+                continue
+            miss = floor_z + FOREARM_CLEARANCE - p[2]
+            if miss > 0:
+                row = np.zeros(6)
+                for j in range(k + 1):
+                    w = frames[j][:3, :3] @ self._axes[j]
+                    row[j] = np.cross(w, p - frames[j][:3, 3])[2]
+                rows.append(row)
+                errs.append(miss)
+        return np.array(rows).reshape(-1, 6), np.array(errs)
+
+    def _step(self, q, free, target, forward, down, floor_z, w, lam) -> np.ndarray:
+        """Task-priority step: position (and floor clearance) first, orientation in their null
+        space; joints not in ``free`` (pinned at a limit) get no share of it."""
+        frames, tool = self.frames(q)
+        _, J = self._jacobian(q)
+        J = J * free[None, :]
+        rows, err = [J[:3]], [target - tool[:3, 3]]
+        if floor_z is not None:
+            fr, fe = self._floor_rows(frames, floor_z)
+            if len(fe):
+                rows.append(fr * free[None, :])
+                err.append(fe)
+        A, e = np.vstack(rows), np.concatenate(err)
+        A_pinv = A.T @ np.linalg.inv(A @ A.T + lam * lam * np.eye(A.shape[0]))
+        dq = A_pinv @ e
         eo = []
         for want, col in ((forward, 2), (down, 1)):
             if want is not None:
                 want_n = np.asarray(want, float) / np.linalg.norm(want)
                 eo.append(np.cross(tool[:3, col], want_n))
         if eo:
-            Jo = np.vstack([Jw] * len(eo)) * w
+            Jo = np.vstack([J[3:]] * len(eo)) * w
             e_o = np.concatenate(eo) * w
-            N = np.eye(6) - Jp_pinv @ Jp
+            N = np.eye(6) - A_pinv @ A
             JoN = Jo @ N
             dq2 = JoN.T @ np.linalg.solve(JoN @ JoN.T + 0.05 * np.eye(JoN.shape[0]), e_o - Jo @ dq)
             dq = dq + N @ dq2
         return dq
 
-    def _solve(self, q, target, forward, down, w, iterations) -> IKResult:
-        """Task-priority damped least squares: position first, hand orientation in its null space."""
+    def _solve(self, q, target, forward, down, floor_z, w, iterations) -> tuple[IKResult, float]:
         q = q.copy()
         lam = 0.01
         for _ in range(iterations):
-            tool, J = self._jacobian(q)
-            free = np.ones(6)
+            free = np.ones(6, bool)
             for _ in range(3):  # joints pinned at a limit and pushed outward drop out of the solve
-                dq = self._priority_step(tool, J * np.concatenate([free, free])[None, :6], target, forward, down, w, lam)
+                dq = self._step(q, free.astype(float), target, forward, down, floor_z, w, lam) * free
                 out = ((q + dq < self.lower) & (dq < 0)) | ((q + dq > self.upper) & (dq > 0))
-                out &= free.astype(bool)
-                if not out.any():
+                if not (out & free).any():
                     break
-                free[out] = 0.0
+                free &= ~out
             step = np.linalg.norm(dq)
             if step > 0.2:
                 dq *= 0.2 / step
             q = np.clip(q + dq, self.lower, self.upper)
             if step < 1e-7:
                 break
-        tool = self.fk(q)
+        frames, tool = self.frames(q)
         pos_err = float(np.linalg.norm(target - tool[:3, 3]))
         dir_err = 0.0
         if forward is not None:
             f = np.asarray(forward, float) / np.linalg.norm(forward)
             dir_err = float(np.arccos(np.clip(tool[:3, 2] @ f, -1.0, 1.0)))
-        return IKResult(q, pos_err, dir_err)
+        floor_miss = 0.0
+        if floor_z is not None:
+            _, fe = self._floor_rows(frames, floor_z)
+            floor_miss = float(fe.max()) if len(fe) else 0.0
+        return IKResult(q, pos_err, dir_err), floor_miss
 
 
 @lru_cache(maxsize=1)

@@ -24,7 +24,7 @@ DEFAULT_TORQUE = {"MX-64": ub.MX64_EFFORT, "SR-SEED56": ub.HAND_EFFORT}
 
 # Where the right hand rests in the home pose, relative to the marked spot (metres):
 # closer to the robot and to its right, on the table.
-HOME_HAND_OFFSET = (-0.03, -0.12, 0.04)
+HOME_HAND_OFFSET = (-0.06, -0.10, 0.04)
 
 
 class MotorLimitError(ValueError):

@@ -39,17 +39,20 @@ UPPER_ARM = 0.175  # r_arm_x -> r_elbow_y
 FOREARM = 0.126  # r_elbow_y -> r_wrist_z
 WRIST = 0.074  # r_wrist_z -> r_wrist_x
 PALM_LENGTH = 0.048
-PALM_WIDTH = 0.095  # across the hand, the gap between fingers is this minus finger width
+PALM_WIDTH = 0.105  # across the hand, the gap between fingers is this minus finger width
 PALM_HEIGHT = 0.036
 FINGER_PROXIMAL = 0.023
 FINGER_DISTAL = 0.019  # PALM_LENGTH + proximal + distal = 0.09, wrist_x to fingertip
 FINGER_RADIUS = 0.0065
 INDEX_HEIGHT_OFFSET = 0.012  # the two index fingers sit above and below the thumb
+THUMB_RADIUS = FINGER_RADIUS + 0.001
+HAND_OPENING = PALM_WIDTH - 3 * FINGER_RADIUS - THUMB_RADIUS
+"""Clear gap between the open index fingers and the thumb (m)."""
 
 TABLE_HEIGHT = 0.43
 TABLE_TOP_SIZE = (0.60, 0.80, 0.03)
 TABLE_CENTER_XY = (0.44, -0.05)
-MARKED_SPOT_XY = (0.36, -0.13)  # in world coordinates, on the table top
+MARKED_SPOT_XY = (0.375, -0.20)  # in world coordinates, on the table top
 MARKED_SPOT_RADIUS = 0.035
 
 FINGER_LIMIT = (-1.309, 0.0)
@@ -65,7 +68,7 @@ HEAD_JOINT_LIMITS = {"head_z": (-1.57, 1.57), "head_y": (-0.9, 1.0)}
 # Effort (N m) and speed (rad/s) limits: MX-64 stall torque about 6 N m at 12 V and 63 rpm
 # no-load (6.6 rad/s); the small hand servos much less.
 MX64_EFFORT, MX64_SPEED = 6.0, 6.6
-HAND_EFFORT, HAND_SPEED = 0.6, 4.0
+HAND_EFFORT, HAND_SPEED = 1.0, 4.0
 
 FINGER_SEGMENTS = {
     # joint name: (motor driving it, side of the palm, height offset, which segment)
@@ -232,7 +235,7 @@ def _hand(links: list[Link], joints: list[Joint]) -> None:
     links.append(
         Link(
             "r_palm",
-            0.060,
+            0.040,
             [Shape("box", (PALM_WIDTH, PALM_HEIGHT, PALM_LENGTH), (0, 0, PALM_LENGTH / 2), color="skin")],
         )
     )
@@ -240,7 +243,7 @@ def _hand(links: list[Link], joints: list[Joint]) -> None:
     for joint_name, (motor, side, height, segment) in FINGER_SEGMENTS.items():
         finger = joint_name.rsplit("_", 1)[0]
         length = FINGER_PROXIMAL if segment == "prox" else FINGER_DISTAL
-        radius = FINGER_RADIUS + (0.001 if motor == "r_thumb_x" else 0.0)
+        radius = THUMB_RADIUS if motor == "r_thumb_x" else FINGER_RADIUS
         if segment == "prox":
             parent, xyz = "r_palm", (side * half_gap, height, PALM_LENGTH)
         else:
@@ -313,16 +316,16 @@ def robot_model() -> tuple[list[Link], list[Joint]]:
     links += [
         Link("r_shoulder_z_link", 0.08, [Shape("sphere", (0.03,), color="grey")]),
         Link("r_shoulder_y_link", 0.05, [Shape("sphere", (0.026,), color="grey", collide=False)]),
-        Link("r_upper_arm", 0.30, [Shape("cylinder", (0.024, UPPER_ARM - 0.03), (UPPER_ARM / 2, 0, 0), ALONG_X)]),
+        Link("r_upper_arm", 0.16, [Shape("cylinder", (0.024, UPPER_ARM - 0.03), (UPPER_ARM / 2, 0, 0), ALONG_X)]),
         Link(
             "r_forearm",
-            0.20,
+            0.12,
             [
                 Shape("cylinder", (0.021, FOREARM), (FOREARM / 2, 0, 0), ALONG_X),
                 Shape("sphere", (0.025,), color="grey"),
             ],
         ),
-        Link("r_wrist", 0.09, [Shape("cylinder", (0.019, WRIST - 0.01), (0, 0, (WRIST - 0.01) / 2))]),
+        Link("r_wrist", 0.05, [Shape("cylinder", (0.019, WRIST - 0.01), (0, 0, (WRIST - 0.01) / 2))]),
     ]
     arm = lambda n, parent, child, xyz, axis, rpy=(0.0, 0.0, 0.0): Joint(  # noqa: E731
         n, "revolute", parent, child, xyz, rpy, axis, ARM_JOINT_LIMITS[n],

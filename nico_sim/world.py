@@ -16,7 +16,7 @@ from .robot import Robot
 TIME_STEP = 1.0 / 240.0
 SOLVER_ITERATIONS = 50
 TABLE_FRICTION = 0.45
-FINGER_FRICTION = 1.2
+FINGER_FRICTION = 1.5
 
 _open_worlds = 0
 

@@ -60,7 +60,10 @@ def test_each_object_spawns_settles_and_stays_put(name):
             p = np.array(bc.getBasePositionAndOrientation(obj.body)[0])
             worst = max(worst, float(np.linalg.norm(p - p0)))
         assert worst < 0.005
-        assert np.linalg.norm(p0[:2] - w.marked_spot[:2]) < 0.03
+        # the part the hand grasps lies on the mark (within the placement's variation)
+        yaw = bc.getEulerFromQuaternion(bc.getBasePositionAndOrientation(obj.body)[1])[2]
+        grasped = p0[:2] - obj.spec.grasp_setback * np.array([np.cos(yaw), np.sin(yaw)])
+        assert np.linalg.norm(grasped - w.marked_spot[:2]) < 0.025
 
 
 def test_same_seed_same_placement_different_seed_different():

@@ -45,10 +45,12 @@ def test_home_pose_has_no_self_collision_and_looks_at_the_spot(world):
     assert np.linalg.norm(world.robot.link_pose("r_grasp_point")[0] - tool) < 0.01
 
 
-@pytest.mark.parametrize("offset", [(0, 0, 0), (0.05, 0, 0), (-0.05, 0, 0), (0, 0.05, 0)])
+@pytest.mark.parametrize("offset", [(0, 0, 0), (-0.05, 0, 0), (0, 0.05, 0), (0, -0.05, 0)])
 def test_inverse_kinematics_reaches_the_spot_and_around_it(world, offset):
+    """The marked spot and three points 5 cm around it (towards the robot and to both sides;
+    5 cm further out is past the child-sized arm's reach at table height)."""
     target = world.marked_spot + np.array([0, 0, 0.03]) + np.array(offset)
-    res = arm_kinematics().ik(target, forward=(1, 0, -0.15), down=(0, 0, -1))
+    res = arm_kinematics().ik(target, forward=(1, 0, 0), down=(0, 0, -1), floor_z=world.marked_spot[2])
     robot = world.robot
     for name, q in zip(ARM_JOINTS, res.q):
         world.bc.resetJointState(robot.body, robot.joint_index[name], q)

@@ -75,6 +75,6 @@
   <joint name="marked_spot_joint" type="fixed">
     <parent link="table_top"/>
     <child link="marked_spot"/>
-    <origin xyz="0.36 -0.13 0.43025" rpy="0 0 0"/>
+    <origin xyz="0.375 -0.2 0.43025" rpy="0 0 0"/>
   </joint>
 </robot>

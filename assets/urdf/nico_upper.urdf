@@ -191,8 +191,8 @@
   <link name="r_upper_arm">
     <inertial>
       <origin xyz="0.0875 0 0" rpy="0 0 0"/>
-      <mass value="0.3"/>
-      <inertia ixx="8.64e-05" ixy="0" ixz="-1.0712e-19" iyy="0.000568825" iyz="0" izz="0.000568825"/>
+      <mass value="0.16"/>
+      <inertia ixx="4.608e-05" ixy="0" ixz="-5.71306e-20" iyy="0.000303373" iyz="0" izz="0.000303373"/>
     </inertial>
     <visual>
       <origin xyz="0.0875 0 0" rpy="0 1.5708 0"/>
@@ -207,8 +207,8 @@
   <link name="r_forearm">
     <inertial>
       <origin xyz="0.063 0 0" rpy="0 0 0"/>
-      <mass value="0.2"/>
-      <inertia ixx="4.41e-05" ixy="0" ixz="-5.38569e-20" iyy="0.00028665" iyz="0" izz="0.00028665"/>
+      <mass value="0.12"/>
+      <inertia ixx="2.646e-05" ixy="0" ixz="-3.23142e-20" iyy="0.00017199" iyz="0" izz="0.00017199"/>
     </inertial>
     <visual>
       <origin xyz="0.063 0 0" rpy="0 1.5708 0"/>
@@ -232,8 +232,8 @@
   <link name="r_wrist">
     <inertial>
       <origin xyz="0 0 0.032" rpy="0 0 0"/>
-      <mass value="0.09"/>
-      <inertia ixx="3.88425e-05" ixy="0" ixz="0" iyy="3.88425e-05" iyz="0" izz="1.6245e-05"/>
+      <mass value="0.05"/>
+      <inertia ixx="2.15792e-05" ixy="0" ixz="0" iyy="2.15792e-05" iyz="0" izz="9.025e-06"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.032" rpy="0 0 0"/>
@@ -248,17 +248,17 @@
   <link name="r_palm">
     <inertial>
       <origin xyz="0 0 0.024" rpy="0 0 0"/>
-      <mass value="0.06"/>
-      <inertia ixx="1.8e-05" ixy="0" ixz="0" iyy="5.6645e-05" iyz="0" izz="5.1605e-05"/>
+      <mass value="0.04"/>
+      <inertia ixx="1.2e-05" ixy="0" ixz="0" iyy="4.443e-05" iyz="0" izz="4.107e-05"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.024" rpy="0 0 0"/>
-      <geometry><box size="0.095 0.036 0.048"/></geometry>
+      <geometry><box size="0.105 0.036 0.048"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
       <origin xyz="0 0 0.024" rpy="0 0 0"/>
-      <geometry><box size="0.095 0.036 0.048"/></geometry>
+      <geometry><box size="0.105 0.036 0.048"/></geometry>
     </collision>
   </link>
   <link name="r_index1_prox_link">
@@ -510,7 +510,7 @@
     <child link="r_wrist"/>
     <origin xyz="0.126 0 0" rpy="-1.5708 0 -1.5708"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.396" upper="1.396" effort="1.2" velocity="4"/>
+    <limit lower="-1.396" upper="1.396" effort="2" velocity="4"/>
     <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="r_wrist_x" type="revolute">
@@ -518,15 +518,15 @@
     <child link="r_palm"/>
     <origin xyz="0 0 0.074" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="0" upper="0.873" effort="1.2" velocity="4"/>
+    <limit lower="0" upper="0.873" effort="2" velocity="4"/>
     <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="r_index1_prox" type="revolute">
     <parent link="r_palm"/>
     <child link="r_index1_prox_link"/>
-    <origin xyz="0.041 0.012 0.048" rpy="0 0 0"/>
+    <origin xyz="0.046 0.012 0.048" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-1.309" upper="0" effort="0.6" velocity="4"/>
+    <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
   <joint name="r_index1_dist" type="revolute">
@@ -534,15 +534,15 @@
     <child link="r_index1_dist_link"/>
     <origin xyz="0 0 0.023" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-1.309" upper="0" effort="0.6" velocity="4"/>
+    <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
   <joint name="r_index2_prox" type="revolute">
     <parent link="r_palm"/>
     <child link="r_index2_prox_link"/>
-    <origin xyz="0.041 -0.012 0.048" rpy="0 0 0"/>
+    <origin xyz="0.046 -0.012 0.048" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-1.309" upper="0" effort="0.6" velocity="4"/>
+    <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
   <joint name="r_index2_dist" type="revolute">
@@ -550,15 +550,15 @@
     <child link="r_index2_dist_link"/>
     <origin xyz="0 0 0.023" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-1.309" upper="0" effort="0.6" velocity="4"/>
+    <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
   <joint name="r_thumb_prox" type="revolute">
     <parent link="r_palm"/>
     <child link="r_thumb_prox_link"/>
-    <origin xyz="-0.041 0 0.048" rpy="0 0 0"/>
+    <origin xyz="-0.046 0 0.048" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1.309" upper="0" effort="0.6" velocity="4"/>
+    <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
   <joint name="r_thumb_dist" type="revolute">
@@ -566,7 +566,7 @@
     <child link="r_thumb_dist_link"/>
     <origin xyz="0 0 0.023" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1.309" upper="0" effort="0.6" velocity="4"/>
+    <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
   <joint name="r_grasp_point_joint" type="fixed">

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..urdf_builder import HAND_OPENING
+
 CATALOG_PATH = Path(__file__).with_name("catalog.toml")
 CATEGORIES = ("ball", "cube", "die", "sponge", "tissues", "fruit", "car", "animal")
 SHAPES = ("sphere", "box", "ellipsoid", "fruit", "banana", "car", "duck", "fish", "seal")
@@ -29,6 +31,7 @@ EMIL_OBJECT_NAMES: tuple[str, ...] = (
 )
 """The real EMIL recording's list of 32 objects (the simulation builds 30 of them)."""
 BANANA_ARC = 0.9  # radians a banana bends over its length
+GRASP_PALM_CLEARANCE = 0.018  # m: how far behind the hand's grasp point an object's rear may reach
 
 
 class UnknownObjectError(ValueError):
@@ -85,6 +88,11 @@ class ObjectSpec:
         return (d[0] / 2, d[1] / 2, d[2] / 2)
 
     @property
+    def grasp_setback(self) -> float:
+        """How far behind its centre the hand grasps the object (long objects by their rear part)."""
+        return max(0.0, self.half_extents[0] - GRASP_PALM_CLEARANCE)
+
+    @property
     def rolls(self) -> bool:
         """Balls roll freely and cars roll on their wheels."""
         return self.category in ("ball", "car")
@@ -138,8 +146,9 @@ def validate(spec: ObjectSpec) -> None:
     if len(words) > 3:
         bad(f"name has {len(words)} words; with the action a label may have at most 4")
     grasp_width = 2 * spec.half_extents[1]
-    if grasp_width > 0.066:
-        bad(f"width across the hand {grasp_width:.3f} m exceeds the hand's 0.066 m opening")
+    if grasp_width > HAND_OPENING - 0.010:
+        bad(f"width across the hand {grasp_width:.3f} m leaves under 5 mm each side of the hand's "
+            f"{HAND_OPENING:.3f} m opening")
 
 
 @lru_cache(maxsize=1)

@@ -1,5 +1,8 @@
 """Placing an object on the marked spot like a human would: about 1 cm and a few degrees off.
 
+The part of the object the hand grasps goes on the mark: the centre of a compact object,
+the rear (robot-side) part of a long one (``ObjectSpec.grasp_setback``).
+
 The variation is drawn from the seed given; the object is put down resting on the table
 top (its lowest point 0.5 mm above it) and left to settle.
 """
@@ -41,7 +44,10 @@ def spawn(world, name: str, seed: int, settle: bool = True) -> BuiltObject:
     spec = object_spec(name)
     pl = draw_placement(seed)
     spot = world.marked_spot
-    obj = build(world.bc, spec, (spot[0] + pl.dx, spot[1] + pl.dy, spot[2] + 0.2), pl.yaw)
+    # the human puts the part the robot grasps on the mark: long objects lie further out
+    x = spot[0] + pl.dx + spec.grasp_setback * math.cos(pl.yaw)
+    y = spot[1] + pl.dy + spec.grasp_setback * math.sin(pl.yaw)
+    obj = build(world.bc, spec, (x, y, spot[2] + 0.2), pl.yaw)
     lo = min(world.bc.getAABB(obj.body, link)[0][2] for link in obj.links)
     pos, orn = world.bc.getBasePositionAndOrientation(obj.body)
     world.bc.resetBasePositionAndOrientation(obj.body, (pos[0], pos[1], pos[2] - (lo - spot[2]) + DROP_CLEARANCE), orn)

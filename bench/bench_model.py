@@ -1,0 +1,224 @@
+"""Benchmark of the grounding model's recurrences at the default corpus shape (prints, no asserts).
+
+Shape: batch 30, T = 740 perception steps, P = 25 phonemes, all three modalities, AMTRNN.
+Prints, all measured in this run on this machine:
+
+- floors: a naive per-step loop of one 79-unit CTRNN and torch.nn.RNN of that size (us/step);
+- forward+backward seconds per batch of the full model (fused recurrence, hand-written BPTT);
+- its ratio to a plain per-step reference implementation kept below (autograd, one loop per
+  network, timescales recomputed every step);
+- its ratio to torch.nn.RNN with the same total units (237 encoder units over T, 147 decoder
+  units over P + 1);
+- the plain loop with a torch.compile'd cell (compile time and per-batch time, or why not);
+- ensemble (10 members as one batched recurrence) versus sequential throughput;
+- the projected wall time of the Table 1 protocol (3 models x 10 splits, phonetic).
+
+Single-model figures use one thread (a small recurrence does not scale across threads and
+spin-waits on a busy core); the ensemble is measured on one thread and on ``--threads``
+(default: torch's, i.e. all cores). Run: ``python bench/bench_model.py [--quick] [--no-compile]``.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from torch import nn
+
+from model.config import ModelConfig
+from model.ctrnn import CTRNNStack
+from model.grounding import GroundingModel
+
+B, T, P = 30, 740, 25
+DIMS = {"au": 13, "sm": 16, "vi": 19}
+
+
+def timed(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        tic = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - tic)
+    return statistics.median(times)
+
+
+def make_batch(members: int, steps: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    streams = {m: torch.randn(members, B, steps, d, generator=g) for m, d in DIMS.items()}
+    lengths = torch.full((members, B), steps, dtype=torch.long)
+    targets = torch.randint(0, 44, (members, B, P), generator=g)
+    return streams, lengths, targets
+
+
+def fused_step(model: GroundingModel, streams, lengths, targets):
+    def run():
+        model.zero_grad(set_to_none=True)
+        out = model(streams, lengths, P)
+        loss = nn.functional.cross_entropy(out.io.reshape(-1, 44), targets.reshape(-1))
+        loss.backward()
+    return run
+
+
+# ----------------------------------------------------------------- plain per-step reference
+def plain_network(stack: CTRNNStack, x: torch.Tensor | None, z0: torch.Tensor, steps: int,
+                  cell=None) -> torch.Tensor:
+    """The update written naively: every step recomputes tau and the masked weights."""
+    W, b = stack.W[0], stack.b[0]
+    U = stack.U[0] if stack.U is not None else torch.zeros_like(b)
+    z = z0
+    states = []
+    for t in range(steps):
+        inp = torch.zeros_like(z)
+        if x is not None:
+            inp = torch.cat([x[:, t], torch.zeros(z.shape[0], z.shape[1] - x.shape[2])], dim=1)
+        if cell is None:
+            tau = 1.0 + torch.exp(U + torch.log(stack.tau0 - 1.0))
+            y = torch.tanh(z)
+            z = (1.0 - 1.0 / tau) * z + (1.0 / tau) * (inp + y @ (W * stack.mask).T + b)
+        else:
+            z = cell(z, inp, W, b, U, stack.tau0, stack.mask)
+        states.append(z)
+    return torch.stack(states, 1)
+
+
+def plain_cell(z, inp, W, b, U, tau0, mask):
+    tau = 1.0 + torch.exp(U + torch.log(tau0 - 1.0))
+    return (1.0 - 1.0 / tau) * z + (1.0 / tau) * (inp + torch.tanh(z) @ (W * mask).T + b)
+
+
+def plain_step(model: GroundingModel, streams, lengths, targets, cell=None):
+    def run():
+        model.zero_grad(set_to_none=True)
+        cscs = []
+        for m, stack in model.encoders.items():
+            Z = plain_network(stack, streams[m][0], torch.zeros(B, stack.n_units), T, cell)
+            cscs.append(Z[:, -1, -12:])
+        ca = torch.cat(cscs, 1) @ model.assembly_W[0] + model.assembly_b[0]
+        dec = model.decoder
+        z0 = torch.cat([torch.zeros(B, dec.n_units - 12), ca], 1)
+        Z = plain_network(dec, None, z0, P + 1, cell)[:, 1:, :44]
+        loss = nn.functional.cross_entropy(Z.reshape(-1, 44), targets[0].reshape(-1))
+        loss.backward()
+    return run
+
+
+def floors(repeats: int, steps: int) -> tuple[float, float]:
+    """us/step of a naive 79-unit CTRNN loop and torch.nn.RNN(79), batch 30, fwd+bwd."""
+    H = 79
+    W = nn.Parameter(torch.randn(H, H) * 0.1)
+    b = nn.Parameter(torch.zeros(H))
+    x = torch.randn(B, steps, H)
+
+    def naive():
+        z = torch.zeros(B, H)
+        out = []
+        for t in range(steps):
+            z = 0.5 * z + 0.5 * (x[:, t] + torch.tanh(z) @ W.T + b)
+            out.append(z)
+        torch.stack(out, 1).sum().backward()
+
+    rnn = nn.RNN(16, H, batch_first=True)
+    xr = torch.randn(B, steps, 16)
+
+    def torch_rnn():
+        rnn.zero_grad()
+        rnn(xr)[0].sum().backward()
+    return timed(naive, repeats) / steps * 1e6, timed(torch_rnn, repeats) / steps * 1e6
+
+
+def nn_rnn_same_units(repeats: int) -> float:
+    enc = nn.RNN(sum(DIMS.values()), sum(DIMS.values()) + 3 * (40 + 23), batch_first=True)
+    dec = nn.RNN(44, 44 + 80 + 23, batch_first=True)
+    x = torch.randn(B, T, sum(DIMS.values()))
+    xd = torch.zeros(B, P + 1, 44)
+
+    def run():
+        enc.zero_grad(), dec.zero_grad()
+        out, h = enc(x)
+        h0 = torch.cat([torch.zeros(1, B, 147 - 12), h[..., -12:]], -1)
+        (out.mean() + dec(xd, h0)[0].sum()).backward()
+    return timed(run, repeats)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats")
+    parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile probe")
+    parser.add_argument("--members", type=int, default=10, help="ensemble size (default 10)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    args = parser.parse_args()
+    threads = args.threads or torch.get_num_threads()
+    torch.set_num_threads(1)  # single-model figures: one thread (small ops do not scale)
+    repeats = 1 if args.quick else 3
+    torch.manual_seed(0)
+    print(f"torch {torch.__version__}, single-model figures on 1 thread, ensemble also on "
+          f"{threads}; batch {B}, T {T}, P {P}")
+
+    naive_us, rnn_us = floors(repeats, 200)
+    print(f"floor: naive 79-unit CTRNN loop fwd+bwd {naive_us:.0f} us/step "
+          f"(DESIGN.md: ~130); torch.nn.RNN(79) {rnn_us:.0f} us/step (DESIGN.md: ~90)")
+
+    config = ModelConfig(variant="amtrnn")
+    single = GroundingModel(config, [0])
+    s1, l1, t1 = make_batch(1, T)
+    fused = timed(fused_step(single, s1, l1, t1), repeats)
+    print(f"full model (fused recurrence + hand-written BPTT): {fused:.3f} s per batch fwd+bwd "
+          f"({fused / T * 1e6:.0f} us per perception step)")
+
+    plain = timed(plain_step(single, s1, l1, t1), max(1, repeats - 1))
+    print(f"plain per-step reference: {plain:.3f} s per batch -> fused is {plain / fused:.1f}x faster "
+          f"(target >= 3x)")
+
+    rnn = nn_rnn_same_units(repeats)
+    print(f"torch.nn.RNN, same total units (237 over T, 147 over P+1): {rnn:.3f} s per batch -> "
+          f"fused / nn.RNN time ratio {fused / rnn:.2f}")
+
+    if not args.no_compile:
+        try:
+            compiled = torch.compile(plain_cell, dynamic=False)
+            tic = time.perf_counter()
+            plain_step(single, s1, l1, t1, cell=compiled)()
+            first = time.perf_counter() - tic
+            comp = timed(plain_step(single, s1, l1, t1, cell=compiled), max(1, repeats - 1))
+            print(f"plain loop with torch.compile'd cell: first call (compile) {first:.1f} s, then "
+                  f"{comp:.3f} s per batch ({plain / comp:.2f}x the plain loop, "
+                  f"{comp / fused:.2f}x the fused time)")
+        except Exception as exc:  # noqa: BLE001 - report whatever the compiler raised
+            print(f"torch.compile of the cell failed here ({type(exc).__name__}: "
+                  f"{str(exc).splitlines()[0][:120]}); the fused path needs no compiler")
+
+    E = args.members
+    ensemble = GroundingModel(config, list(range(E)))
+    se, le, te = make_batch(E, T)
+    torch.set_num_threads(1)
+    sequential = E * timed(fused_step(single, s1, l1, t1), repeats)
+    ens1 = timed(fused_step(ensemble, se, le, te), max(1, repeats - 1))
+    print(f"ensemble of {E} members, 1 thread: {ens1:.3f} s per batch-of-batches vs sequential "
+          f"{sequential:.3f} s (1 thread) -> throughput {sequential / ens1:.2f}x (target >= 5x)")
+    best, best_threads = ens1, 1
+    if threads > 1:
+        torch.set_num_threads(threads)
+        ensn = timed(fused_step(ensemble, se, le, te), max(1, repeats - 1))
+        print(f"ensemble of {E} members, {threads} threads: {ensn:.3f} s -> throughput "
+              f"{sequential / ensn:.2f}x the 1-thread sequential run")
+        if ensn < best:
+            best, best_threads = ensn, threads
+    torch.set_num_threads(best_threads)
+    flop = E * (2 * B * 82 * 82 * 3 * T) * 3  # fwd + bwd + weight-gradient matmuls
+    print(f"  matmul work {flop / 1e9:.1f} GFLOP per batch-of-batches -> {flop / best / 1e9:.0f} "
+          f"GFLOP/s achieved ({best_threads} thread{'s' if best_threads > 1 else ''})")
+    with torch.no_grad():
+        forward_only = timed(lambda: ensemble(se, le, P), 1)
+    n_train, n_val = 180, 30  # 240 EMIL pairs, 75 / 12.5 %
+    epoch = (n_train / B) * best / E + (n_val / B) * forward_only / E
+    print(f"  one epoch of one split (180 train + 30 validation pairs at T={T}): {epoch:.3f} s")
+    for epochs in (500, 5000):
+        hours = 3 * 10 * epochs * epoch / 3600
+        print(f"projected Table 1 (3 models x 10 splits, phonetic, 240 pairs, T={T}), {epochs} "
+              f"epochs without early stopping: {hours:.2f} h ({best_threads} thread(s))")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,413 @@
+"""Visual features as in the paper: VGG16's first dense layer (fc6) per right-eye frame,
+reduced to 19 dimensions by a PCA fitted on the whole corpus.
+
+fc6 here is the 4096-unit output of the first fully connected layer *after its ReLU*:
+the paper takes "the output of the first dense layer after the convolution and pooling
+layers", and in the Keras VGG16 the paper's group used, that layer ('fc1') carries its
+ReLU. Frames are resized (whole frame, no crop; cv2 INTER_AREA when shrinking,
+INTER_LINEAR when enlarging) to input_size x input_size
+(224 by default) and normalised with the ImageNet mean and std. VGG's adaptive average
+pool makes any input_size >= 32 work; smaller inputs are much cheaper on CPU
+(about 240 ms per frame at 224, 40 ms at 112, 18 ms at 64) but move the features away
+from what the ImageNet weights were trained on.
+
+Weights (`load_fc6_model`): 'imagenet' loads torchvision's IMAGENET1K_V1 file from the
+torch hub cache and never downloads; a file path loads a saved state dict (the full
+VGG16 one or just the `features.*` + `classifier.0.*` entries this module needs);
+'random' draws weights as torchvision initialises VGG16, from a seeded generator; 'auto' is 'imagenet'
+when cached, else 'random' with a warning. The returned description goes into manifests.
+
+PCA (`fit_pca` in memory by SVD, `PCAAccumulator` streaming by covariance): components
+are ordered by explained variance and signed so that each component's largest-magnitude
+coefficient is positive. The corpus's PCA is stored in `<corpus>/vision_pca.npz`
+(mean, components, ...) so that samples added later are projected with the same basis.
+"""
+from __future__ import annotations
+
+import shutil
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+from urllib.parse import urlparse
+
+import numpy as np
+
+from collect.emil_files import (
+    EmilFormatError, iter_video_batches, list_sample_dirs, read_features, refresh_manifest,
+    sha256_file, video_name, write_features, write_npz, FEATURES_FILE,
+)
+
+FC6_DIM = 4096
+VI_DIM = 19
+DEFAULT_INPUT_SIZE = 224
+MIN_INPUT_SIZE = 32
+VISION_PCA_FILE = "vision_pca.npz"
+_DENSE_EIGH_MAX_DIM = 512
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+# Keys of a full torchvision VGG16 state dict that the fc6 model does not use.
+_UNUSED_PREFIXES = ("classifier.3.", "classifier.6.")
+
+
+class VisionWeightsError(ValueError):
+    """The requested VGG16 weights cannot be used (missing cache file, bad state dict)."""
+
+
+# --------------------------------------------------------------------------------------
+# Model
+# --------------------------------------------------------------------------------------
+
+def _torch():
+    import torch
+
+    return torch
+
+
+def _fc6_module_class():
+    torch = _torch()
+
+    class VGG16FC6(torch.nn.Module):
+        """VGG16 conv/pool stack, adaptive avgpool, first dense layer and its ReLU.
+        Parameter names match torchvision's VGG16 (`features.*`, `classifier.0.*`)."""
+
+        def __init__(self, vgg: torch.nn.Module):
+            super().__init__()
+            self.features = vgg.features
+            self.avgpool = vgg.avgpool
+            self.classifier = torch.nn.Sequential(vgg.classifier[0], torch.nn.ReLU(inplace=True))
+
+        def forward(self, x):
+            x = self.avgpool(self.features(x))
+            return self.classifier(torch.flatten(x, 1))
+
+    return VGG16FC6
+
+
+def _fc6_skeleton():
+    """The fc6 model with uninitialised weights (built on the meta device: no init cost)."""
+    torch = _torch()
+    from torchvision.models import vgg16
+
+    with torch.device("meta"):
+        vgg = vgg16(weights=None, init_weights=False)
+    return _fc6_module_class()(vgg).to_empty(device="cpu").eval()
+
+
+def build_fc6_model(seed: int = 0):
+    """VGG16 up to fc6 with random weights drawn as torchvision initialises VGG (conv:
+    Kaiming normal, fan-out; linear: N(0, 0.01); biases 0) from a generator seeded with
+    `seed` (eval mode; the global torch RNG is not touched)."""
+    torch = _torch()
+    nn = torch.nn
+    model = _fc6_skeleton()
+    gen = torch.Generator().manual_seed(int(seed))
+    with torch.no_grad():
+        for module in model.modules():
+            if isinstance(module, nn.Conv2d):
+                nn.init.kaiming_normal_(module.weight, mode="fan_out", nonlinearity="relu",
+                                        generator=gen)
+                nn.init.zeros_(module.bias)
+            elif isinstance(module, nn.Linear):
+                nn.init.normal_(module.weight, 0.0, 0.01, generator=gen)
+                nn.init.zeros_(module.bias)
+    return model
+
+
+def imagenet_cache_path() -> Path:
+    """Where torchvision keeps the ImageNet VGG16 weights (torch.hub.get_dir()/checkpoints)."""
+    torch = _torch()
+    from torchvision.models import VGG16_Weights
+
+    name = Path(urlparse(VGG16_Weights.IMAGENET1K_V1.url).path).name
+    return Path(torch.hub.get_dir()) / "checkpoints" / name
+
+
+def load_state_dict_into(model, state: dict, source: str) -> None:
+    """Load a full or truncated VGG16 state dict into the fc6 model; VisionWeightsError
+    naming the first problems on missing / unexpected keys or shape mismatches."""
+    if not isinstance(state, dict):
+        raise VisionWeightsError(f"{source}: expected a state dict, got {type(state).__name__}")
+    expected = model.state_dict()
+    used = {k: v for k, v in state.items() if not k.startswith(_UNUSED_PREFIXES)}
+    missing = [k for k in expected if k not in used]
+    unexpected = [k for k in used if k not in expected]
+    if missing or unexpected:
+        raise VisionWeightsError(
+            f"{source}: not a VGG16 state dict: missing keys {missing[:4]}"
+            f"{'...' if len(missing) > 4 else ''}, unexpected keys {unexpected[:4]}"
+            f"{'...' if len(unexpected) > 4 else ''}")
+    for key, ref in expected.items():
+        if tuple(used[key].shape) != tuple(ref.shape):
+            raise VisionWeightsError(f"{source}: {key} has shape {tuple(used[key].shape)}, "
+                                     f"VGG16 needs {tuple(ref.shape)}")
+    model.load_state_dict(used, strict=True)
+
+
+def _load_file(path: Path, source: str):
+    torch = _torch()
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for unreadable / unsafe files
+        raise VisionWeightsError(f"{source}: cannot load {path} as a state dict "
+                                 f"(torch.load weights_only): {exc}") from None
+    model = _fc6_skeleton()
+    load_state_dict_into(model, state, source)
+    return model.eval()
+
+
+def load_fc6_model(weights: str = "auto", seed: int = 0):
+    """The fc6 model and a description of its weights for the manifest:
+    'imagenet:IMAGENET1K_V1', 'file:<path>:sha256=<16 hex>' or 'random:seed=<n>'."""
+    if weights == "random":
+        return build_fc6_model(seed), f"random:seed={seed}"
+    if weights in ("imagenet", "auto"):
+        cache = imagenet_cache_path()
+        if cache.is_file():
+            return _load_file(cache, "imagenet weights"), "imagenet:IMAGENET1K_V1"
+        if weights == "imagenet":
+            raise VisionWeightsError(
+                f"ImageNet VGG16 weights are not cached: {cache} does not exist (nothing is "
+                f"downloaded; put torchvision's {cache.name} there, pass a state-dict file, "
+                f"or use weights 'random')")
+        warnings.warn(f"ImageNet VGG16 weights not cached at {cache}; using random weights "
+                      f"(seed {seed})", stacklevel=2)
+        return build_fc6_model(seed), f"random:seed={seed}"
+    path = Path(weights)
+    if not path.is_file():
+        raise VisionWeightsError(f"bad VGG16 weights {weights!r}: allowed are 'imagenet', "
+                                 f"'random', 'auto' or an existing state-dict file")
+    model = _load_file(path, f"weights file {path}")
+    return model, f"file:{path}:sha256={sha256_file(path)[:16]}"
+
+
+# --------------------------------------------------------------------------------------
+# Features
+# --------------------------------------------------------------------------------------
+
+def preprocess_frames(frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE) -> np.ndarray:
+    """RGB uint8 [N, H, W, 3] -> float32 [N, 3, input_size, input_size], ImageNet-normalised."""
+    import cv2
+
+    if input_size < MIN_INPUT_SIZE:
+        raise ValueError(f"VGG16 input size {input_size} too small: allowed >= {MIN_INPUT_SIZE}")
+    frames = np.asarray(frames)
+    if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+        raise ValueError(f"frames must be uint8 [N, H, W, 3] RGB, got {frames.dtype} {frames.shape}")
+    shrink = len(frames) and min(frames.shape[1:3]) >= input_size
+    interp = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
+    resized = np.stack([cv2.resize(f, (input_size, input_size), interpolation=interp)
+                        for f in frames]) if len(frames) else \
+        np.zeros((0, input_size, input_size, 3), np.uint8)
+    x = (resized.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    return np.ascontiguousarray(x.transpose(0, 3, 1, 2))
+
+
+def fc6_features(model, frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE,
+                 batch_size: int = 16) -> np.ndarray:
+    """fc6 activations float32 [N, 4096] of RGB frames uint8 [N, H, W, 3]."""
+    torch = _torch()
+    if batch_size < 1:
+        raise ValueError(f"batch size must be >= 1, got {batch_size}")
+    out = []
+    with torch.inference_mode():
+        for i in range(0, len(frames), batch_size):
+            x = torch.from_numpy(preprocess_frames(frames[i:i + batch_size], input_size))
+            out.append(model(x).numpy().astype(np.float32))
+    return np.concatenate(out) if out else np.zeros((0, FC6_DIM), np.float32)
+
+
+def video_fc6(model, video: Path | str, input_size: int = DEFAULT_INPUT_SIZE,
+              batch_size: int = 16) -> np.ndarray:
+    """fc6 of every frame of a video, float32 [N, 4096], decoding in batches."""
+    parts = [fc6_features(model, b, input_size, batch_size)
+             for b in iter_video_batches(video, batch_size)]
+    if not parts:
+        raise EmilFormatError(f"video {video} has no frames")
+    return np.concatenate(parts)
+
+
+# --------------------------------------------------------------------------------------
+# PCA
+# --------------------------------------------------------------------------------------
+
+def _sign_fix(components: np.ndarray) -> np.ndarray:
+    idx = np.argmax(np.abs(components), axis=1)
+    signs = np.sign(components[np.arange(len(components)), idx])
+    signs[signs == 0] = 1.0
+    return components * signs[:, None]
+
+
+@dataclass
+class PCA:
+    """mean [D], components [k, D] (rows orthonormal), explained_variance [k]."""
+
+    mean: np.ndarray
+    components: np.ndarray
+    explained_variance: np.ndarray
+    n_samples: int
+
+    @property
+    def n_components(self) -> int:
+        return int(self.components.shape[0])
+
+    def transform(self, x: np.ndarray) -> np.ndarray:
+        """Project rows [N, D] onto the components: float32 [N, k]."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != self.mean.shape[0]:
+            raise ValueError(f"PCA expects rows of dimension {self.mean.shape[0]}, got {x.shape}")
+        return ((x - self.mean) @ self.components.T).astype(np.float32)
+
+
+def _check_k(n_components: int, n: int, d: int) -> None:
+    if not 1 <= n_components <= min(n, d):
+        raise ValueError(f"cannot fit {n_components} PCA components to {n} rows of dimension {d}: "
+                         f"allowed 1..{min(n, d)}")
+
+
+def fit_pca(x: np.ndarray, n_components: int = VI_DIM) -> PCA:
+    """PCA of rows [N, D] held in memory (SVD of the centred data, float64)."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2:
+        raise ValueError(f"PCA needs rows [N, D], got shape {x.shape}")
+    _check_k(n_components, x.shape[0], x.shape[1])
+    mean = x.mean(axis=0)
+    _, s, vt = np.linalg.svd(x - mean, full_matrices=False)
+    var = s[:n_components] ** 2 / max(x.shape[0] - 1, 1)
+    return PCA(mean, _sign_fix(vt[:n_components]), var, int(x.shape[0]))
+
+
+class PCAAccumulator:
+    """Streaming PCA: add row batches with `update`, then `fit` (top eigenvectors of the
+    covariance: dense eigh up to 512 dims, Lanczos / ARPACK eigsh above).
+    Memory is O(D^2) (128 MiB for fc6), independent of the number of rows."""
+
+    def __init__(self, dim: int):
+        self.dim = int(dim)
+        self.n = 0
+        self._sum = np.zeros(self.dim)
+        self._gram = np.zeros((self.dim, self.dim))
+        self._shift: np.ndarray | None = None  # first row: centring shift for stability
+
+    def update(self, x: np.ndarray) -> None:
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != self.dim:
+            raise ValueError(f"expected rows [N, {self.dim}], got shape {x.shape}")
+        if len(x) == 0:
+            return
+        if self._shift is None:
+            self._shift = x[0].copy()
+        xc = x - self._shift
+        self.n += len(x)
+        self._sum += xc.sum(axis=0)
+        self._gram += xc.T @ xc
+
+    def fit(self, n_components: int = VI_DIM) -> PCA:
+        _check_k(n_components, self.n, self.dim)
+        mean_c = self._sum / self.n
+        cov = (self._gram - self.n * np.outer(mean_c, mean_c)) / max(self.n - 1, 1)
+        cov = (cov + cov.T) / 2
+        if self.dim > _DENSE_EIGH_MAX_DIM and n_components < self.dim - 1:
+            from scipy.sparse.linalg import eigsh
+
+            # Lanczos for the top components (seconds instead of a 4096^2 eigh's ~7 s);
+            # the fixed start vector keeps it deterministic.
+            vals, vecs = eigsh(cov, k=n_components, which="LA",
+                               v0=np.full(self.dim, 1.0 / np.sqrt(self.dim)))
+        else:
+            vals, vecs = np.linalg.eigh(cov)
+        order = np.argsort(vals)[::-1][:n_components]
+        comps = _sign_fix(vecs[:, order].T)
+        return PCA(mean_c + self._shift, comps, np.maximum(vals[order], 0.0), self.n)
+
+
+def save_pca(path: Path | str, pca: PCA, weights: str = "", input_size: int = 0) -> Path:
+    """Store a PCA (and the VGG weights / input size it belongs to) as an npz."""
+    return write_npz(path, {
+        "mean": pca.mean, "components": pca.components,
+        "explained_variance": pca.explained_variance, "n_samples": np.int64(pca.n_samples),
+        "weights": np.array(weights), "input_size": np.int64(input_size)})
+
+
+@dataclass(frozen=True)
+class StoredPCA:
+    pca: PCA
+    weights: str
+    input_size: int
+
+
+def load_pca(path: Path | str) -> StoredPCA:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            pca = PCA(z["mean"], z["components"], z["explained_variance"], int(z["n_samples"]))
+            return StoredPCA(pca, str(z["weights"]), int(z["input_size"]))
+    except (OSError, KeyError, ValueError) as exc:
+        raise EmilFormatError(f"cannot read vision PCA {path}: {exc}") from None
+
+
+# --------------------------------------------------------------------------------------
+# Corpus level
+# --------------------------------------------------------------------------------------
+
+def _write_vi(sample_dir: Path, vi: np.ndarray) -> None:
+    if not (sample_dir / FEATURES_FILE).is_file():
+        raise EmilFormatError(f"{sample_dir}: no {FEATURES_FILE} to add 'vi' to")
+    arrays = read_features(sample_dir)
+    t = arrays["sm"].shape[0] if "sm" in arrays else None
+    if t is not None and vi.shape[0] != t:
+        raise EmilFormatError(f"{sample_dir}: video has {vi.shape[0]} frames but the streams "
+                              f"have {t} rows")
+    arrays["vi"] = vi
+    write_features(sample_dir, arrays)
+    refresh_manifest(sample_dir)
+
+
+def add_vision_features(corpus: Path | str, model, weights: str,
+                        input_size: int = DEFAULT_INPUT_SIZE, batch_size: int = 16,
+                        camera: str = "right", sample_dirs: Sequence[Path] | None = None,
+                        n_components: int = VI_DIM) -> StoredPCA:
+    """Fit the corpus's vision PCA and add `vi` [T, 19] to every sample's features.npz.
+
+    Pass 1 computes fc6 of each sample's `<camera>_cam_vision_full.mp4`, caches it as
+    float16 under `<corpus>/.vision-cache/` and accumulates the covariance of those
+    float16 values; pass 2 projects the cached features, writes `vi` and refreshes each
+    manifest; the PCA is saved as `<corpus>/vision_pca.npz` and the cache removed.
+    VGG runs once per frame; memory stays O(4096^2) whatever the corpus size."""
+    corpus = Path(corpus)
+    dirs = list(sample_dirs) if sample_dirs is not None else list_sample_dirs(corpus)
+    if not dirs:
+        raise EmilFormatError(f"{corpus}: no samples to fit the vision PCA on")
+    cache = corpus / ".vision-cache"
+    cache.mkdir(exist_ok=True)
+    try:
+        acc = PCAAccumulator(FC6_DIM)
+        cached = []
+        for i, d in enumerate(dirs):
+            feats = video_fc6(model, d / video_name(camera), input_size, batch_size)
+            feats = feats.astype(np.float16)
+            path = cache / f"{i}.npy"
+            np.save(path, feats)
+            acc.update(feats)
+            cached.append(path)
+        pca = acc.fit(n_components)
+        for d, path in zip(dirs, cached):
+            _write_vi(Path(d), pca.transform(np.load(path)))
+        save_pca(corpus / VISION_PCA_FILE, pca, weights, input_size)
+    finally:
+        shutil.rmtree(cache, ignore_errors=True)
+    return StoredPCA(pca, weights, input_size)
+
+
+def project_sample(sample_dir: Path | str, model, weights: str, stored: StoredPCA,
+                   batch_size: int = 16, camera: str = "right") -> np.ndarray:
+    """Add `vi` to a (new) sample with the corpus's stored PCA; returns vi [T, 19].
+    `weights` (load_fc6_model's description) must be the one the PCA was fitted with."""
+    if stored.weights != weights:
+        raise VisionWeightsError(f"the corpus's vision PCA was fitted on fc6 of "
+                                 f"{stored.weights!r}, not {weights!r}")
+    sample_dir = Path(sample_dir)
+    feats = video_fc6(model, sample_dir / video_name(camera), stored.input_size, batch_size)
+    vi = stored.pca.transform(feats.astype(np.float16))
+    _write_vi(sample_dir, vi)
+    return vi
+

@@ -1,0 +1,48 @@
+"""Atomic file writes and state-dict checkpoints (always read back with ``weights_only=True``)."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+from model.errors import ModelError
+
+
+def _atomic(path: Path, write) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` via a temp file and a rename (never half-written)."""
+    return _atomic(Path(path), lambda handle: handle.write(text.encode()))
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    return _atomic(Path(path), lambda handle: handle.write(data))
+
+
+def save_state(path: str | Path, state: dict) -> Path:
+    """``torch.save`` a dict of tensors and plain values atomically."""
+    return _atomic(Path(path), lambda handle: torch.save(state, handle))
+
+
+def load_state(path: str | Path) -> dict:
+    """Load a checkpoint written by :func:`save_state`, refusing anything but plain data."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"checkpoint not found: {path}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
+        raise ModelError(f"cannot read checkpoint {path}: {type(exc).__name__}") from None

@@ -1,0 +1,203 @@
+"""Command line of the trainer: ``python -m model {train,table1,table2,figures,synth}``.
+
+Bad input (missing corpus, unknown modality, a corpus lacking a modality, a malformed GloVe
+file, ...) prints one line on stderr and exits with code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+from collect.packed import CorpusError, make_synthetic_corpus
+from model.config import ModelConfig, TrainConfig, parse_modalities
+from model.ctrnn import VARIANTS
+from model.errors import ModelError
+
+PROG = "nico-model"
+TRAIN_DEFAULTS = {"model": "amtrnn", "modalities": "au,sm,vi", "representation": "phonetic",
+                  "loss": None, "glove": None, "teacher": False, "splits": 10, "epochs": 500,
+                  "patience": 50, "seed": 0, "checkpoint_every": 10}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit code 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _protocol_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--corpus", required=True, help="corpus directory holding packed/*.npz")
+    p.add_argument("--splits", type=int, default=None, help="random sub-samplings (default 10)")
+    p.add_argument("--epochs", type=int, default=None, help="maximum epochs (default 500; the "
+                   "paper's protocol: 5000)")
+    p.add_argument("--patience", type=int, default=None,
+                   help="early-stopping patience in epochs (default 50)")
+    p.add_argument("--seed", type=int, default=None, help="split k uses seed+k (default 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch CPU threads (default: torch's choice; use 1 on a busy machine)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROG, description="AMTRNN language-grounding trainer (Heinrich et al. 2020)")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    train = sub.add_parser("train", help="train one model on all splits")
+    _protocol_options(train)
+    train.add_argument("--model", choices=VARIANTS, default=None)
+    train.add_argument("--modalities", default=None, help="comma separated subset of au,sm,vi")
+    train.add_argument("--representation", choices=("phonetic", "word"), default=None)
+    train.add_argument("--loss", choices=("ce", "mse"), default=None,
+                       help="ce (softmax cross-entropy, phonetic default) or mse (word default)")
+    train.add_argument("--glove", default=None, help="GloVe-format text file (word representation)")
+    train.add_argument("--teacher", action="store_true", default=None,
+                       help="train on the teacher-extended data (packed/teacher.npz)")
+    train.add_argument("--out", default=None, help="run directory (default runs/<model>-...)")
+    train.add_argument("--resume", action="store_true", help="continue the run stored in --out")
+    train.add_argument("--checkpoint-every", type=int, default=None, help="epochs between checkpoints")
+
+    for name, text in (("table1", "Table 1: CTRNN / MTRNN / AMTRNN x representation x data"),
+                       ("table2", "Table 2: the AMTRNN on every subset of the modalities")):
+        table = sub.add_parser(name, help=text)
+        _protocol_options(table)
+        table.add_argument("--teacher", action="store_true", help="add the teacher-data rows/columns")
+        table.add_argument("--out", default=None, help=f"output directory (default runs/{name})")
+        if name == "table1":
+            table.add_argument("--glove", default=None, help="GloVe file: adds the word columns")
+
+    figures = sub.add_parser("figures", help="figures of a finished run")
+    figures.add_argument("run_dir")
+    figures.add_argument("--split", type=int, default=0)
+    figures.add_argument("--sample", type=int, default=None, help="row of the sample figure")
+    figures.add_argument("--out", default=None, help="output folder (default RUNDIR/figures)")
+
+    synth = sub.add_parser("synth", help="write a synthetic corpus in the packed format")
+    synth.add_argument("--out", required=True)
+    synth.add_argument("--samples", type=int, default=240)
+    synth.add_argument("--seed", type=int, default=0)
+    synth.add_argument("--max-len", type=int, default=740)
+    synth.add_argument("--teacher-variants", type=int, default=2)
+    return parser
+
+
+def _value(args, name: str, stored: dict | None):
+    given = getattr(args, name, None)
+    if given is not None:
+        return given
+    if stored is not None and name in stored:
+        return stored[name]
+    return TRAIN_DEFAULTS[name]
+
+
+def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
+    """The run's TrainConfig from the options; with --resume, unset options keep the stored run's."""
+    corpus = str(Path(args.corpus).resolve())
+    out = Path(args.out) if args.out else None
+    stored = None
+    if getattr(args, "resume", False):
+        if out is None:
+            raise ModelError("--resume needs --out RUNDIR (the run to continue)")
+        if not (out / "config.json").is_file():
+            raise ModelError(f"nothing to resume in {out} (no config.json)")
+        old = TrainConfig.load(out / "config.json")
+        stored = dict(old.to_dict(), **{
+            "model": old.model.variant, "modalities": ",".join(old.model.modalities),
+            "representation": old.model.representation, "loss": old.model.loss})
+    representation = _value(args, "representation", stored)
+    loss = _value(args, "loss", stored) or ("ce" if representation == "phonetic" else "mse")
+    model = ModelConfig(variant=_value(args, "model", stored),
+                        modalities=parse_modalities(_value(args, "modalities", stored)),
+                        representation=representation, loss=loss)
+    glove = _value(args, "glove", stored)
+    config = TrainConfig(corpus=corpus, teacher=bool(_value(args, "teacher", stored)),
+                         glove=None if glove is None else str(Path(glove).resolve()),
+                         splits=_value(args, "splits", stored), seed=_value(args, "seed", stored),
+                         epochs=_value(args, "epochs", stored),
+                         patience=_value(args, "patience", stored),
+                         checkpoint_every=_value(args, "checkpoint_every", stored), model=model)
+    if representation == "word" and config.glove is None:
+        raise ModelError("the word representation needs --glove PATH, a GloVe-format text file "
+                         "(one word and its vector per line); GloVe itself is not shipped here")
+    if out is None:
+        name = f"{model.variant}-{'+'.join(model.modalities)}-{representation}"
+        out = Path("runs") / (name + ("-teacher" if config.teacher else ""))
+    return config, out
+
+
+def _table_config(args: argparse.Namespace) -> TrainConfig:
+    glove = getattr(args, "glove", None)
+    return TrainConfig(corpus=str(Path(args.corpus).resolve()),
+                       glove=None if glove is None else str(Path(glove).resolve()),
+                       splits=args.splits or TRAIN_DEFAULTS["splits"],
+                       seed=TRAIN_DEFAULTS["seed"] if args.seed is None else args.seed,
+                       epochs=args.epochs or TRAIN_DEFAULTS["epochs"],
+                       patience=args.patience or TRAIN_DEFAULTS["patience"])
+
+
+def _check_corpus(config: TrainConfig, modalities: tuple[str, ...], teacher: bool) -> None:
+    from collect.packed import load_packed
+    from model.targets import make_coding
+
+    for flag in [False] + ([True] if teacher else []):
+        packed = load_packed(config.corpus, teacher=flag)
+        packed.require(modalities)
+        if config.glove:
+            make_coding("word", packed, config.glove)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.command == "synth":
+        path = make_synthetic_corpus(args.out, args.samples, args.seed, max_len=args.max_len,
+                                     teacher_variants=args.teacher_variants)
+        print(f"wrote synthetic corpus {path} ({args.samples} samples, seed {args.seed})")
+        return 0
+    if args.command == "figures":
+        from model.figures import make_figures
+
+        for path in make_figures(args.run_dir, args.split, args.sample, args.out):
+            print(path)
+        return 0
+    if getattr(args, "threads", None):
+        import torch
+
+        if args.threads < 1:
+            raise ModelError(f"--threads must be at least 1, got {args.threads}")
+        torch.set_num_threads(args.threads)
+    if args.command == "train":
+        from model.protocol import train_run
+
+        config, out = train_config(args)
+        result = train_run(config, out, resume=args.resume, progress=not args.no_progress)
+        for metric, (mean, se) in result.summary.items():
+            print(f"{metric}: {mean:.3f} ± {se:.3f} % ({len(result.per_split)} splits)")
+        print(f"run directory: {out}")
+        return 0
+    from model.experiments import run_table1, run_table2
+
+    base = _table_config(args)
+    out = Path(args.out) if args.out else Path("runs") / args.command
+    if args.command == "table1":
+        _check_corpus(base, base.model.modalities, args.teacher)
+        path = run_table1(base, out, teacher=args.teacher, progress=not args.no_progress)
+    else:
+        _check_corpus(dataclasses.replace(base, glove=None), ("au", "sm", "vi"), args.teacher)
+        path = run_table2(base, out, teacher=args.teacher, progress=not args.no_progress)
+    print(path.read_text(), end="")
+    print(f"written: {path} and {path.with_suffix('.csv')}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse: usage errors (one line, code 2) and --help (0)
+        return int(exc.code or 0)
+    try:
+        return run(args)
+    except (ModelError, CorpusError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted (a training run continues with --resume)", file=sys.stderr)
+        return 130

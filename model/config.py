@@ -1,0 +1,163 @@
+"""Configuration of the grounding model and of a training run, with JSON round trips.
+
+Defaults are the paper's (Figure 1 and section 3): encoders [IO, 40, 23] with tau0
+[2, 20, 700], decoder [44, 80, 23] with tau0 [2, 5, 50], 12 Csc units everywhere; RMSprop
+with learning rate 0.01, batch 30, at most 5000 epochs, early stopping on validation loss,
+10 random 75/12.5/12.5 % sub-samplings.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from collect.packed import MODALITIES, STREAM_DIMS
+from model.ctrnn import VARIANTS
+from model.errors import ModelError
+from model.fused import IMPLEMENTATIONS
+
+REPRESENTATIONS: tuple[str, ...] = ("phonetic", "word")
+LOSSES: tuple[str, ...] = ("ce", "mse")
+
+
+def parse_modalities(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """``"au,sm,vi"`` -> ('au', 'sm', 'vi') in canonical order; a clear error otherwise."""
+    items = text.split(",") if isinstance(text, str) else list(text)
+    items = [m.strip() for m in items if m.strip()]
+    if not items:
+        raise ModelError(f"no modality given; allowed: {', '.join(MODALITIES)} (comma separated)")
+    for m in items:
+        if m not in MODALITIES:
+            raise ModelError(f"unknown modality {m!r}; allowed: {', '.join(MODALITIES)}")
+    if len(set(items)) != len(items):
+        raise ModelError(f"modality listed twice in {','.join(items)!r}")
+    return tuple(m for m in MODALITIES if m in items)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything needed to rebuild a :class:`model.grounding.GroundingModel`."""
+
+    variant: str = "amtrnn"
+    modalities: tuple[str, ...] = MODALITIES
+    representation: str = "phonetic"
+    output_dim: int = 44
+    output_steps: int = 25
+    loss: str = "ce"
+    encoder_hidden: tuple[int, int] = (40, 23)
+    encoder_tau0: tuple[float, float, float] = (2.0, 20.0, 700.0)
+    decoder_hidden: tuple[int, int] = (80, 23)
+    decoder_tau0: tuple[float, float, float] = (2.0, 5.0, 50.0)
+    csc: int = 12
+    decoder_lead: int = 1
+    impl: str = "fused"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "modalities", parse_modalities(self.modalities))
+        for name in ("encoder_hidden", "decoder_hidden", "encoder_tau0", "decoder_tau0"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        self.validate()
+
+    def validate(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ModelError(f"unknown model {self.variant!r}; allowed: {', '.join(VARIANTS)}")
+        if self.representation not in REPRESENTATIONS:
+            raise ModelError(f"unknown representation {self.representation!r}; allowed: "
+                             f"{', '.join(REPRESENTATIONS)}")
+        if self.loss not in LOSSES:
+            raise ModelError(f"unknown loss {self.loss!r}; allowed: {', '.join(LOSSES)}")
+        if self.representation == "word" and self.loss != "mse":
+            raise ModelError("the word representation trains with --loss mse (regression onto "
+                             "word vectors); softmax cross-entropy needs the phonetic one")
+        if self.impl not in IMPLEMENTATIONS:
+            raise ModelError(f"unknown implementation {self.impl!r}; allowed: "
+                             f"{', '.join(IMPLEMENTATIONS)}")
+        if self.csc > self.encoder_hidden[1] or self.csc > self.decoder_hidden[1]:
+            raise ModelError(f"csc ({self.csc}) cannot exceed the Cs layer sizes")
+        if self.decoder_lead < 0:
+            raise ModelError(f"decoder_lead must be >= 0, got {self.decoder_lead}")
+        if self.output_dim < 1 or self.output_steps < 1:
+            raise ModelError("output_dim and output_steps must be positive")
+
+    def encoder_sizes(self, modality: str) -> tuple[int, int, int]:
+        return (STREAM_DIMS[modality],) + self.encoder_hidden
+
+    def decoder_sizes(self) -> tuple[int, int, int]:
+        return (self.output_dim,) + self.decoder_hidden
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ModelConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ModelError(f"unknown model config key(s): {', '.join(unknown)}")
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The protocol's settings for one training run (one model, all its splits)."""
+
+    corpus: str
+    teacher: bool = False
+    glove: str | None = None
+    splits: int = 10
+    seed: int = 0
+    epochs: int = 500
+    patience: int = 50
+    batch_size: int = 30
+    learning_rate: float = 0.01
+    rms_rho: float = 0.9
+    rms_eps: float = 1e-7
+    fractions: tuple[float, float, float] = (0.75, 0.125, 0.125)
+    checkpoint_every: int = 10
+    tau_every: int = 1
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fractions", tuple(self.fractions))
+        if isinstance(self.model, dict):
+            object.__setattr__(self, "model", ModelConfig.from_dict(self.model))
+        for name in ("splits", "epochs", "batch_size", "checkpoint_every", "tau_every"):
+            if int(getattr(self, name)) < 1:
+                raise ModelError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
+        if self.patience < 1:
+            raise ModelError(f"--patience must be at least 1, got {self.patience}")
+        if self.learning_rate <= 0:
+            raise ModelError(f"learning rate must be positive, got {self.learning_rate}")
+        if len(self.fractions) != 3 or min(self.fractions) <= 0 or abs(sum(self.fractions) - 1) > 1e-9:
+            raise ModelError(f"split fractions must be three positive numbers summing to 1, "
+                             f"got {self.fractions}")
+
+    def split_seeds(self) -> list[int]:
+        """Split k uses seed ``seed + k`` for both its sub-sampling and its initialisation."""
+        return [self.seed + k for k in range(self.splits)]
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> TrainConfig:
+        data = dict(data)
+        data["model"] = ModelConfig.from_dict(data.get("model", {}))
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ModelError(f"unknown training config key(s): {', '.join(unknown)}")
+        return cls(**data)
+
+    def save(self, path: str | Path) -> None:
+        from model.checkpoint import atomic_write_text
+
+        atomic_write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> TrainConfig:
+        try:
+            return cls.from_dict(json.loads(Path(path).read_text()))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ModelError(f"cannot read run config {path}: {exc}") from None

@@ -1,0 +1,186 @@
+"""The grounding model of Heinrich et al. 2020 (Figure 1) for an ensemble of members.
+
+- one *context abstraction* network per input modality (au, sm, vi), each [IO, 40, 23] with
+  tau0 [2, 20, 700]; its output is the internal state z of the last ``csc`` Cs units at each
+  sequence's own last step (padding after it cannot change the result);
+- a dense *cell assembly* from the concatenated Csc of all encoders to the decoder's ``csc``
+  units (linear, as in the reference code);
+- a *context bias* decoder [44, 80, 23] with tau0 [2, 5, 50]: zero input, all initial
+  states zero except its Csc units, whose initial z is the cell assembly (and y0 = tanh(z0));
+  its IO units' internal states at every step are the output (logits for the phonetic
+  symbols). IO does not hear Cs, so the context reaches IO one step late (through Cf): the
+  first IO state is the same for every input. The decoder therefore runs
+  ``decoder_lead`` (default 1) steps before its first output step.
+
+All modalities' encoders of all members run as one fused recurrence: each network is padded
+to a common layout [IO_max, Cf_max, Cs_max] (padding units have zero weights, zero input and
+zero gain, so they stay exactly 0) and the stack of E x M networks is one batched loop.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from model.config import ModelConfig
+from model.ctrnn import CTRNNStack
+from model.fused import recurrence
+
+
+@dataclass
+class GroundingOutput:
+    """``io`` [E, B, steps, D] decoder IO internal states; ``csc_in`` [E, M, B, csc] encoder
+    contexts; ``csc_out`` [E, B, csc] the cell assembly (the decoder's initial Csc)."""
+
+    io: torch.Tensor
+    csc_in: torch.Tensor
+    csc_out: torch.Tensor
+
+
+class GroundingModel(nn.Module):
+    """Encoders + cell assembly + decoder for ``len(seeds)`` independent members.
+
+    Member ``e`` is initialised from ``torch.Generator().manual_seed(seeds[e])`` alone, so a
+    member of an ensemble starts exactly like a single model built with that seed.
+    """
+
+    def __init__(self, config: ModelConfig, seeds: list[int]):
+        super().__init__()
+        self.config = config
+        self.seeds = [int(s) for s in seeds]
+        generators = [torch.Generator().manual_seed(s) for s in self.seeds]
+        self.encoders = nn.ModuleDict({
+            m: CTRNNStack(config.encoder_sizes(m), config.encoder_tau0, config.variant, generators)
+            for m in config.modalities})
+        n_in = config.csc * len(config.modalities)
+        weights = []
+        for g in generators:
+            w = torch.empty(config.csc, n_in)
+            nn.init.xavier_uniform_(w, generator=g)
+            weights.append(w.T)
+        self.assembly_W = nn.Parameter(torch.stack(weights))  # [E, n_in, csc]
+        self.assembly_b = nn.Parameter(torch.zeros(len(self.seeds), config.csc))
+        self.decoder = CTRNNStack(config.decoder_sizes(), config.decoder_tau0, config.variant,
+                                  generators)
+        self._build_layout()
+
+    # ------------------------------------------------------------------ padded encoder layout
+    def _build_layout(self) -> None:
+        sizes = {m: enc.sizes for m, enc in self.encoders.items()}
+        widths = [max(s[k] for s in sizes.values()) for k in range(3)]
+        self.padded_units = sum(widths)
+        self.io_width = widths[0]
+        starts = [0, widths[0], widths[0] + widths[1]]
+        for m, s in sizes.items():
+            index = torch.cat([starts[k] + torch.arange(s[k]) for k in range(3)])
+            self.register_buffer(f"_index_{m}", index, persistent=False)
+
+    def unit_index(self, modality: str) -> torch.Tensor:
+        """Positions of a modality's real units inside the padded layout."""
+        return getattr(self, f"_index_{modality}")
+
+    @property
+    def n_members(self) -> int:
+        """Members in this forward (the parameters' leading axis; may be a slice of seeds)."""
+        return int(self.assembly_W.shape[0])
+
+    def _padded_coefficients(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        E, M, H = self.n_members, len(self.encoders), self.padded_units
+        ref = self.assembly_W
+        A = ref.new_zeros(E, M, H)
+        C = ref.new_zeros(E, M, H)
+        Bias = ref.new_zeros(E, M, H)
+        V = ref.new_zeros(E, M, H, H)
+        for i, (m, enc) in enumerate(self.encoders.items()):
+            idx = self.unit_index(m)
+            a, c, v = enc.coefficients()
+            A[:, i, idx] = a
+            C[:, i, idx] = c
+            Bias[:, i, idx] = enc.b
+            V[:, i, idx[:, None], idx[None, :]] = v
+        return A, C, Bias, V
+
+    # ------------------------------------------------------------------------------ forward
+    def encoder_inputs(self, streams: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Each modality's [E, B, T, d] stream on the IO block: [T, E*M, B, IO_max]."""
+        first = streams[self.config.modalities[0]]
+        E, B, T, _ = first.shape
+        X = first.new_zeros(T, E, len(self.encoders), B, self.io_width)
+        for i, m in enumerate(self.encoders):
+            x = streams[m]
+            X[:, :, i, :, :x.shape[-1]] = x.permute(2, 0, 1, 3)
+        return X.reshape(T, E * len(self.encoders), B, self.io_width)
+
+    def encode(self, streams: dict[str, torch.Tensor], lengths: torch.Tensor,
+               all_states: bool = False) -> torch.Tensor:
+        """Encoder contexts [E, M, B, csc] (or, with ``all_states``, z [E, M, B, T, H_pad]).
+
+        ``streams[m]`` is [E, B, T, dim_m] (zero padded), ``lengths`` [E, B] in 1..T.
+        """
+        E, M, H = self.n_members, len(self.encoders), self.padded_units
+        X = self.encoder_inputs(streams)
+        T, B = X.shape[0], X.shape[2]
+        A, C, Bias, V = self._padded_coefficients()
+        A, C, V = A.reshape(E * M, H), C.reshape(E * M, H), V.reshape(E * M, H, H)
+        cb = C * Bias.reshape(E * M, H)
+        cx = C[:, :self.io_width]
+        z0 = X.new_zeros(E * M, B, H)
+        if all_states:
+            Z = recurrence(X, cx, cb, A, V, z0, impl=self.config.impl)
+            return Z.reshape(T, E, M, B, H).permute(1, 2, 3, 0, 4)
+        last = (lengths.to(torch.long) - 1)[:, None, :].expand(E, M, B).reshape(E * M, B)
+        Zlast = recurrence(X, cx, cb, A, V, z0, last, impl=self.config.impl).reshape(E, M, B, H)
+        csc = self.config.csc
+        return torch.stack([Zlast[:, i][..., self.unit_index(m)[-csc:]]
+                            for i, m in enumerate(self.encoders)], dim=1)
+
+    def assemble(self, csc_in: torch.Tensor) -> torch.Tensor:
+        """The cell assembly: [E, M, B, csc] -> [E, B, csc]."""
+        E, M, B, csc = csc_in.shape
+        flat = csc_in.permute(0, 2, 1, 3).reshape(E, B, M * csc)
+        return torch.baddbmm(self.assembly_b[:, None, :], flat, self.assembly_W)
+
+    def decode(self, csc_out: torch.Tensor, steps: int, all_states: bool = False) -> torch.Tensor:
+        """Decoder IO states [E, B, steps, D] from the Csc initial state [E, B, csc]
+        (or, with ``all_states``, every unit's z [E, B, lead + steps, H], lead steps first)."""
+        E, B, csc = csc_out.shape
+        a, c, V = self.decoder.coefficients()
+        H = self.decoder.n_units
+        lead = self.config.decoder_lead
+        z0 = torch.cat([csc_out.new_zeros(E, B, H - csc), csc_out], dim=-1)
+        Z = recurrence(None, None, c * self.decoder.b, a, V, z0, steps=lead + steps,
+                       impl=self.config.impl).permute(1, 2, 0, 3)
+        return Z if all_states else Z[:, :, lead:, :self.config.output_dim]
+
+    def forward(self, streams: dict[str, torch.Tensor], lengths: torch.Tensor,
+                steps: int | None = None) -> GroundingOutput:
+        csc_in = self.encode(streams, lengths)
+        csc_out = self.assemble(csc_in)
+        io = self.decode(csc_out, self.config.output_steps if steps is None else steps)
+        return GroundingOutput(io=io, csc_in=csc_in, csc_out=csc_out)
+
+    # ------------------------------------------------------------------- timescales, members
+    def timescales(self) -> dict[str, torch.Tensor]:
+        """Current tau per network: {'au': [E, H_au], ..., 'decoder': [E, H_dec]}."""
+        taus = {m: enc.taus() for m, enc in self.encoders.items()}
+        taus["decoder"] = self.decoder.taus()
+        return taus
+
+    def networks(self) -> dict[str, CTRNNStack]:
+        nets = dict(self.encoders.items())
+        nets["decoder"] = self.decoder
+        return nets
+
+    def member_state(self, e: int) -> dict[str, torch.Tensor]:
+        """The state dict of member ``e`` alone (leading axis of size 1), detached copies."""
+        return {k: v[e:e + 1].detach().clone() for k, v in self.state_dict().items()}
+
+    @classmethod
+    def from_member_states(cls, config: ModelConfig, seeds: list[int],
+                           states: list[dict[str, torch.Tensor]]) -> GroundingModel:
+        """Stack single-member state dicts back into one (ensemble) model."""
+        model = cls(config, seeds)
+        stacked = {k: torch.cat([s[k] for s in states]) for k in states[0]}
+        model.load_state_dict(stacked)
+        return model

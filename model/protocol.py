@@ -1,0 +1,297 @@
+"""The paper's protocol for one model: 10 sub-samplings trained together, early stopping,
+checkpoints and resume, test metrics.
+
+A run directory holds::
+
+    config.json        the TrainConfig (model config included)
+    coding.json        the output coding (symbols; word vectors in word mode)
+    splits.json        every split's seed and row indices
+    checkpoint.pt      the full training state (atomic writes; resumable with --resume)
+    train.log          one line per epoch
+    results.json       per-split test metrics and their mean / standard error
+    history.pt         per-epoch losses, validation accuracy and timescales
+    split_XX/model.pt  the best weights of split XX (a single-member state dict)
+    split_XX/model.json  its model config and seed
+
+Split ``k`` uses seed ``seed + k`` for its sub-sampling, its initialisation and its batch
+order; its members are independent, so training them side by side as one batched ensemble
+gives each the trajectory it would follow alone (up to floating-point summation order).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from collect.packed import PackedSet, load_packed
+from model.checkpoint import atomic_write_text, load_state, save_state
+from model.config import ModelConfig, TrainConfig
+from model.data import TensorCorpus
+from model.errors import ModelError
+from model.grounding import GroundingModel
+from model.metrics import mean_se
+from model.splits import Split, make_split
+from model.targets import OutputCoding, make_coding, target_sequences
+from model.training import EnsembleTrainer
+
+METRICS: tuple[str, ...] = ("symbol_accuracy", "exact_match", "word_accuracy")
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass
+class RunResult:
+    """Test metrics (fractions) per split and their summary in percent (mean, SE)."""
+
+    run_dir: Path
+    per_split: list[dict[str, float]]
+    summary: dict[str, tuple[float, float]]
+    epochs: list[int]
+    best_epochs: list[int]
+
+    def to_dict(self) -> dict:
+        return {"per_split": self.per_split, "epochs": self.epochs,
+                "best_epochs": self.best_epochs,
+                "summary_percent": {k: {"mean": m, "se": s} for k, (m, s) in self.summary.items()}}
+
+    @classmethod
+    def load(cls, run_dir: Path) -> RunResult:
+        data = json.loads((run_dir / "results.json").read_text())
+        summary = {k: (v["mean"], v["se"]) for k, v in data["summary_percent"].items()}
+        return cls(run_dir, data["per_split"], summary, data["epochs"], data["best_epochs"])
+
+
+def prepare(config: TrainConfig) -> tuple[PackedSet, OutputCoding, np.ndarray, ModelConfig]:
+    """Load the corpus, build targets and fix the model's output size and length."""
+    packed = load_packed(config.corpus, teacher=config.teacher)
+    packed.require(config.model.modalities)
+    coding = make_coding(config.model.representation, packed, config.glove)
+    targets = target_sequences(coding, packed)
+    model_config = dataclasses.replace(config.model, output_dim=coding.output_dim,
+                                       output_steps=int(targets.shape[1]))
+    return packed, coding, targets, model_config
+
+
+class _RunLog:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def write(self, line: str) -> None:
+        with self.path.open("a") as handle:
+            handle.write(time.strftime("%Y-%m-%d %H:%M:%S ") + line + "\n")
+
+
+@dataclass
+class _State:
+    """Early-stopping bookkeeping of every member."""
+
+    best_val: np.ndarray
+    best_epoch: np.ndarray
+    bad_epochs: np.ndarray
+    stopped: np.ndarray
+    history: dict
+
+    @classmethod
+    def fresh(cls, members: int) -> _State:
+        return cls(np.full(members, np.inf), np.zeros(members, dtype=np.int64),
+                   np.zeros(members, dtype=np.int64), np.zeros(members, dtype=bool),
+                   {"train_loss": [], "val_loss": [], "val_accuracy": [], "tau_epochs": [],
+                    "taus": {}})
+
+
+def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
+              progress: bool = True) -> RunResult:
+    """Train (or resume) all splits of one configuration and evaluate them on their test sets."""
+    run_dir = Path(run_dir)
+    if resume:
+        if not (run_dir / "config.json").is_file():
+            raise ModelError(f"nothing to resume in {run_dir} (no config.json)")
+        stored = TrainConfig.load(run_dir / "config.json")
+        if dataclasses.replace(stored, epochs=config.epochs) != config:
+            raise ModelError(f"--resume: the options differ from the run stored in {run_dir} "
+                             "(only --epochs may change)")
+        if (run_dir / "results.json").is_file() and stored.epochs == config.epochs:
+            return RunResult.load(run_dir)
+    elif (run_dir / "config.json").exists() or (run_dir / "checkpoint.pt").exists():
+        raise ModelError(f"{run_dir} already holds a run; pass --resume or choose another --out")
+
+    packed, coding, targets, model_config = prepare(config)
+    seeds = config.split_seeds()
+    splits = [make_split(packed.sample_id, s, config.fractions) for s in seeds]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config.save(run_dir / "config.json")
+    atomic_write_text(run_dir / "coding.json", json.dumps(coding.to_dict()) + "\n")
+    atomic_write_text(run_dir / "splits.json", json.dumps([s.to_dict() for s in splits]) + "\n")
+
+    corpus = TensorCorpus(packed, model_config.modalities, targets)
+    model = GroundingModel(model_config, seeds)
+    trainer = EnsembleTrainer(model, coding, corpus, model_config.loss, config.learning_rate,
+                              config.rms_rho, config.rms_eps, config.batch_size,
+                              eval_batch=config.batch_size)
+    best = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    state = _State.fresh(len(seeds))
+    start = 0
+    checkpoint_path = run_dir / "checkpoint.pt"
+    if resume and checkpoint_path.is_file():
+        start, best = _restore(load_state(checkpoint_path), model, trainer, state)
+    log = _RunLog(run_dir / "train.log")
+    log.write(f"{'resume' if start else 'start'} {model_config.variant} "
+              f"{'+'.join(model_config.modalities)} {model_config.representation} "
+              f"splits={len(seeds)} epochs={config.epochs} patience={config.patience} at epoch {start}")
+    train_rows = [s.train for s in splits]
+    val_rows = [s.val for s in splits]
+    name = f"{model_config.variant} {'+'.join(model_config.modalities)} {model_config.representation}"
+    bar = tqdm(total=config.epochs, initial=start, desc=name, unit="ep", disable=not progress,
+               dynamic_ncols=True, leave=True)
+    epoch = start
+    try:
+        for epoch in range(start + 1, config.epochs + 1):
+            if state.stopped.all():
+                epoch -= 1
+                break
+            tic = time.perf_counter()
+            training = ~state.stopped
+            train_loss = trainer.train_epoch(train_rows, seeds, epoch, training)
+            members = [e for e in range(len(seeds)) if training[e]]
+            val = trainer.evaluate(val_rows, members)
+            val_loss = np.full(len(seeds), np.nan)
+            val_acc = np.full(len(seeds), np.nan)
+            for i, e in enumerate(members):
+                val_loss[e], val_acc[e] = val[i]["loss"], val[i]["symbol_accuracy"]
+            _early_stopping(state, epoch, val_loss, members, model, best, config.patience)
+            state.history["train_loss"].append(train_loss.tolist())
+            state.history["val_loss"].append(val_loss.tolist())
+            state.history["val_accuracy"].append(val_acc.tolist())
+            if epoch % config.tau_every == 0 or epoch == 1:
+                _record_taus(state, model, epoch)
+            seconds = time.perf_counter() - tic
+            log.write(_epoch_line(epoch, train_loss, val_loss, val_acc, state, seconds))
+            bar.set_postfix(loss=f"{_mean(train_loss):.3f}", val=f"{_mean(val_loss):.3f}",
+                            acc=f"{100 * _mean(val_acc):.1f}%",
+                            active=f"{int((~state.stopped).sum())}/{len(seeds)}", refresh=False)
+            bar.update(1)
+            if epoch % config.checkpoint_every == 0:
+                _save_checkpoint(checkpoint_path, epoch, model, trainer, best, state)
+    except KeyboardInterrupt:
+        bar.close()
+        log.write(f"interrupted during epoch {epoch}; resume with --resume")
+        raise
+    bar.close()
+    _save_checkpoint(checkpoint_path, epoch, model, trainer, best, state)
+    model.load_state_dict(best)
+    return _finish(run_dir, config, model_config, model, trainer, splits, state, epoch, log)
+
+
+def _mean(values: np.ndarray) -> float:
+    finite = values[np.isfinite(values)]
+    return float(finite.mean()) if finite.size else float("nan")
+
+
+def _early_stopping(state: _State, epoch: int, val_loss: np.ndarray, members: list[int],
+                    model: GroundingModel, best: dict, patience: int) -> None:
+    improved = []
+    for e in members:
+        if not math.isfinite(val_loss[e]):
+            state.stopped[e] = True  # diverged: keep its best weights
+            continue
+        if val_loss[e] < state.best_val[e]:
+            state.best_val[e], state.best_epoch[e], state.bad_epochs[e] = val_loss[e], epoch, 0
+            improved.append(e)
+        else:
+            state.bad_epochs[e] += 1
+            if state.bad_epochs[e] >= patience:
+                state.stopped[e] = True
+    if improved:
+        rows = torch.tensor(improved)
+        with torch.no_grad():
+            for key, value in model.state_dict().items():
+                best[key][rows] = value[rows]
+
+
+def _record_taus(state: _State, model: GroundingModel, epoch: int) -> None:
+    state.history["tau_epochs"].append(epoch)
+    with torch.no_grad():
+        for net, tau in model.timescales().items():
+            state.history["taus"].setdefault(net, []).append(tau.detach().clone())
+
+
+def _epoch_line(epoch, train_loss, val_loss, val_acc, state, seconds) -> str:
+    fmt = lambda v: " ".join("-" if not math.isfinite(x) else f"{x:.4f}" for x in v)  # noqa: E731
+    return (f"epoch {epoch} {seconds:.2f}s active {int((~state.stopped).sum())}/{len(state.stopped)} "
+            f"train [{fmt(train_loss)}] val [{fmt(val_loss)}] val_acc [{fmt(val_acc)}]")
+
+
+def _history_tensors(history: dict) -> dict:
+    return {"train_loss": torch.tensor(history["train_loss"], dtype=torch.float64),
+            "val_loss": torch.tensor(history["val_loss"], dtype=torch.float64),
+            "val_accuracy": torch.tensor(history["val_accuracy"], dtype=torch.float64),
+            "tau_epochs": torch.tensor(history["tau_epochs"], dtype=torch.long),
+            "taus": {k: torch.stack(v) for k, v in history["taus"].items()}}
+
+
+def _save_checkpoint(path: Path, epoch: int, model: GroundingModel, trainer: EnsembleTrainer,
+                     best: dict, state: _State) -> None:
+    save_state(path, {
+        "format": CHECKPOINT_FORMAT, "epoch": int(epoch), "model": model.state_dict(),
+        "optimizer": trainer.optimizer.state_dict(), "best_model": best,
+        "best_val": torch.from_numpy(state.best_val), "best_epoch": torch.from_numpy(state.best_epoch),
+        "bad_epochs": torch.from_numpy(state.bad_epochs), "stopped": torch.from_numpy(state.stopped),
+        "history": _history_tensors(state.history)})
+
+
+def _restore(checkpoint: dict, model: GroundingModel, trainer: EnsembleTrainer,
+             state: _State) -> tuple[int, dict]:
+    if checkpoint.get("format") != CHECKPOINT_FORMAT:
+        raise ModelError(f"checkpoint format {checkpoint.get('format')} is not supported")
+    model.load_state_dict(checkpoint["model"])
+    trainer.optimizer.load_state_dict(checkpoint["optimizer"])
+    state.best_val = checkpoint["best_val"].numpy().copy()
+    state.best_epoch = checkpoint["best_epoch"].numpy().copy()
+    state.bad_epochs = checkpoint["bad_epochs"].numpy().copy()
+    state.stopped = checkpoint["stopped"].numpy().copy()
+    hist = checkpoint["history"]
+    state.history = {"train_loss": hist["train_loss"].tolist(), "val_loss": hist["val_loss"].tolist(),
+                     "val_accuracy": hist["val_accuracy"].tolist(),
+                     "tau_epochs": hist["tau_epochs"].tolist(),
+                     "taus": {k: list(v.unbind(0)) for k, v in hist["taus"].items()}}
+    return int(checkpoint["epoch"]), {k: v.clone() for k, v in checkpoint["best_model"].items()}
+
+
+def _finish(run_dir: Path, config: TrainConfig, model_config: ModelConfig, model: GroundingModel,
+            trainer: EnsembleTrainer, splits: list[Split], state: _State, epoch: int,
+            log: _RunLog) -> RunResult:
+    per_split = trainer.evaluate([s.test for s in splits])
+    for k, split in enumerate(splits):
+        folder = run_dir / f"split_{k:02d}"
+        save_state(folder / "model.pt", model.member_state(k))
+        atomic_write_text(folder / "model.json", json.dumps(
+            {"model": model_config.to_dict(), "seed": split.seed}, indent=2) + "\n")
+    save_state(run_dir / "history.pt", _history_tensors(state.history))
+    summary = {m: mean_se([100.0 * r[m] for r in per_split]) for m in METRICS}
+    losses = np.array(state.history["train_loss"], dtype=float).reshape(-1, len(splits))
+    epochs_run = np.isfinite(losses).sum(0).astype(int).tolist()
+    result = RunResult(run_dir, per_split, summary, epochs_run, state.best_epoch.tolist())
+    atomic_write_text(run_dir / "results.json", json.dumps(result.to_dict(), indent=2) + "\n")
+    for m, (mean, se) in summary.items():
+        log.write(f"test {m}: {mean:.3f} ± {se:.3f} % over {len(splits)} splits (epoch {epoch})")
+    return result
+
+
+def load_member(run_dir: str | Path, split: int = 0) -> tuple[GroundingModel, OutputCoding]:
+    """The best model of one split of a finished run, and the run's output coding."""
+    run_dir = Path(run_dir)
+    folder = run_dir / f"split_{split:02d}"
+    if not (folder / "model.pt").is_file():
+        raise ModelError(f"no trained split {split} in {run_dir} (train it first)")
+    meta = json.loads((folder / "model.json").read_text())
+    model_config = ModelConfig.from_dict(meta["model"])
+    model = GroundingModel(model_config, [meta["seed"]])
+    model.load_state_dict(load_state(folder / "model.pt"))
+    coding = OutputCoding.from_dict(json.loads((run_dir / "coding.json").read_text()))
+    return model, coding

@@ -1,0 +1,104 @@
+"""The paper's Tables 1 and 2 as Markdown and CSV: test accuracy (%) as mean ± standard error.
+
+A cell holds the test accuracy of one protocol (mean over the splits ± standard error):
+phoneme accuracy for the phonetic representation, word accuracy for word embeddings.
+Cells that were not run read ``–``.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+
+MISSING = "–"
+
+
+def format_mean_se(mean: float, se: float, digits: int = 3) -> str:
+    """``43.327 ± 1.025``; ``43.327 ± n/a`` for a single run; ``–`` when not run."""
+    if mean is None or math.isnan(mean):
+        return MISSING
+    spread = "n/a" if se is None or math.isnan(se) else f"{se:.{digits}f}"
+    return f"{mean:.{digits}f} ± {spread}"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One table entry: its row and column keys and the accuracy summary (percent)."""
+
+    row: str
+    column: str
+    mean: float
+    se: float
+    n: int
+    metric: str
+
+
+MODEL_ROWS: dict[str, str] = {"ctrnn": "Baseline CTRNNs", "mtrnn": "Optimized MTRNNs",
+                              "amtrnn": "AMTRNNs"}
+REPRESENTATION_NAMES: dict[str, str] = {"phonetic": "Phonetic", "word": "Word embedding"}
+TABLE2_BLOCKS: tuple[tuple[str, ...], ...] = (("au,sm,vi", "au,sm", "au,vi", "sm,vi"),
+                                              ("au", "sm", "vi"))
+
+
+def data_name(corpus: str, teacher: bool) -> str:
+    """Row/column label of a data variant, after the paper's "EMILv1 (+ Teacher) data"."""
+    return f"{corpus} + Teacher data" if teacher else f"{corpus} data"
+
+
+def combo_name(modalities: str) -> str:
+    return " + ".join(modalities.split(","))
+
+
+def _value(cells: dict, key) -> str:
+    cell = cells.get(key)
+    return MISSING if cell is None else format_mean_se(cell.mean, cell.se)
+
+
+def table1_markdown(corpus: str, cells: dict[tuple[str, str, str], Cell]) -> str:
+    """Table 1: rows = model variants; columns = (data variant) x (representation).
+
+    ``cells`` is keyed by (variant, data label, representation).
+    """
+    datas = [data_name(corpus, False), data_name(corpus, True)]
+    reps = list(REPRESENTATION_NAMES)
+    lines = ["TABLE 1 | Test accuracy (%) for different CTRNN architectures on phonetic vs. "
+             "word representation.", "",
+             "| Model characteristic | " + " | | ".join(datas) + " | |",
+             "|---|---|---|---|---|",
+             "| | " + " | ".join(REPRESENTATION_NAMES[r] for _ in datas for r in reps) + " |"]
+    for variant, label in MODEL_ROWS.items():
+        values = [_value(cells, (variant, d, r)) for d in datas for r in reps]
+        lines.append(f"| {label} | " + " | ".join(values) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def table2_markdown(corpus: str, cells: dict[tuple[str, str], Cell]) -> str:
+    """Table 2: the AMTRNN on restricted sensory input; ``cells`` keyed (data label, combo)."""
+    datas = [data_name(corpus, False), data_name(corpus, True)]
+    lines = ["TABLE 2 | Test accuracy (%) for training on restricted sensory input.", ""]
+    for k, block in enumerate(TABLE2_BLOCKS):
+        header = ["Sensory input"] + [combo_name(c) for c in block]
+        header += [""] * (len(TABLE2_BLOCKS[0]) - len(block))
+        if k == 0:
+            lines.append("| " + " | ".join(header) + " |")
+            lines.append("|" + " --- |" * len(header))
+        else:
+            lines.append("| " + " | ".join(f"**{h}**" if h else "" for h in header) + " |")
+        for d in datas:
+            values = [_value(cells, (d, c)) for c in block]
+            values += [""] * (len(TABLE2_BLOCKS[0]) - len(block))
+            lines.append(f"| {d} | " + " | ".join(values) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def cells_csv(cells: list[Cell]) -> str:
+    """All cells as CSV: row, column, metric, mean, se, n, formatted."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["row", "column", "metric", "mean", "se", "n", "formatted"])
+    for c in cells:
+        writer.writerow([c.row, c.column, c.metric, f"{c.mean:.6f}",
+                         "" if math.isnan(c.se) else f"{c.se:.6f}", c.n,
+                         format_mean_se(c.mean, c.se)])
+    return out.getvalue()

@@ -1,0 +1,106 @@
+"""One epoch of ensemble training and the evaluation of members, on a :class:`TensorCorpus`.
+
+The members of a :class:`GroundingModel` are trained together: at every step each member
+that still trains and has a batch left contributes its own batch, the others are left out of
+the computation (their parameter rows are sliced away with ``torch.func.functional_call``),
+and the summed loss gives every member exactly its own gradient.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.func import functional_call
+
+from model.data import Batch, TensorCorpus, epoch_batches, pad_rows
+from model.grounding import GroundingModel, GroundingOutput
+from model.metrics import evaluate
+from model.optim import EnsembleRMSprop
+from model.targets import OutputCoding
+
+
+class EnsembleTrainer:
+    """Training steps, losses and predictions for all members of ``model``."""
+
+    def __init__(self, model: GroundingModel, coding: OutputCoding, corpus: TensorCorpus,
+                 loss: str, learning_rate: float = 0.01, rho: float = 0.9, eps: float = 1e-7,
+                 batch_size: int = 30, eval_batch: int = 60):
+        self.model, self.coding, self.corpus = model, coding, corpus
+        self.loss_kind = loss
+        self.batch_size, self.eval_batch = int(batch_size), int(eval_batch)
+        self.optimizer = EnsembleRMSprop(dict(model.named_parameters()), learning_rate, rho, eps)
+
+    @property
+    def n_members(self) -> int:
+        return self.model.n_members
+
+    def forward(self, members: list[int], batch: Batch) -> GroundingOutput:
+        """Forward of the ``members`` (all, or a subset sliced out of the stacked parameters)."""
+        steps = batch.targets.shape[-1]
+        if len(members) == self.n_members:
+            return self.model(batch.streams, batch.lengths, steps)
+        idx = torch.tensor(members)
+        params = {name: p[idx] for name, p in self.model.named_parameters()}
+        return functional_call(self.model, params, (batch.streams, batch.lengths), {"steps": steps})
+
+    def train_epoch(self, train_rows: list[np.ndarray], seeds: list[int], epoch: int,
+                    training: np.ndarray) -> np.ndarray:
+        """One pass over each training member's rows; mean train loss per member (NaN if idle)."""
+        totals = np.zeros(self.n_members)
+        counts = np.zeros(self.n_members)
+        for step in epoch_batches(train_rows, seeds, epoch, self.batch_size):
+            members = [e for e in range(self.n_members) if training[e] and step[e] is not None]
+            if not members:
+                continue
+            index, weights = pad_rows([step[e] for e in members], self.batch_size)
+            batch = self.corpus.batch(index, weights)
+            out = self.forward(members, batch)
+            losses = self.coding.loss(out.io, batch.targets, batch.weights, self.loss_kind)
+            self.optimizer.zero_grad()
+            losses.sum().backward()
+            stepping = torch.zeros(self.n_members, dtype=torch.bool)
+            stepping[members] = torch.from_numpy(np.isfinite(losses.detach().numpy()))
+            self.optimizer.step(stepping)
+            n = weights.sum(1)
+            totals[members] += losses.detach().numpy() * n
+            counts[members] += n
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(counts > 0, totals / counts, np.nan)
+
+    @torch.no_grad()
+    def predict(self, rows: list[np.ndarray], members: list[int] | None = None
+                ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Loss per member [len(members)] and predicted symbol sequences per member [n, S]."""
+        members = list(range(self.n_members)) if members is None else list(members)
+        member_rows = [rows[e] for e in members]
+        longest = max(len(r) for r in member_rows)
+        totals = np.zeros(len(members))
+        counts = np.zeros(len(members))
+        predictions: list[list[np.ndarray]] = [[] for _ in members]
+        for start in range(0, longest, self.eval_batch):
+            chunk = [r[start:start + self.eval_batch] for r in member_rows]
+            local = [i for i, c in enumerate(chunk) if len(c)]
+            index, weights = pad_rows([chunk[i] for i in local])
+            batch = self.corpus.batch(index, weights)
+            out = self.forward([members[i] for i in local], batch)
+            total, count = self.coding.loss_terms(out.io, batch.targets, batch.weights, self.loss_kind)
+            symbols = self.coding.predict(out.io).numpy()
+            for j, i in enumerate(local):
+                totals[i] += float(total[j])
+                counts[i] += float(count[j])
+                predictions[i].append(symbols[j, :len(chunk[i])])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            losses = np.where(counts > 0, totals / counts, np.nan)
+        return losses, [np.concatenate(p) for p in predictions]
+
+    def evaluate(self, rows: list[np.ndarray], members: list[int] | None = None
+                 ) -> list[dict[str, float]]:
+        """Loss and metrics (fractions) of each member on its ``rows``."""
+        members = list(range(self.n_members)) if members is None else list(members)
+        losses, predictions = self.predict(rows, members)
+        results = []
+        for i, e in enumerate(members):
+            target = self.corpus.targets[torch.from_numpy(np.asarray(rows[e]))].numpy()
+            metrics = evaluate(predictions[i], target, self.coding.separator, self.coding.ignored)
+            metrics["loss"] = float(losses[i])
+            results.append(metrics)
+        return results

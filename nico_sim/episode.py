@@ -1,0 +1,209 @@
+"""One EMIL interaction: place an object, play an action, read the motors and touch at 30 Hz.
+
+``run_episode(world, object_name, action, seed)`` spawns the object on the marked spot
+(seeded placement), plans the action's trajectory on where the object actually lies, and
+steps the physics at 240 Hz while streaming the arm's goals. Every 8 physics steps (30 Hz,
+one reading per camera frame) it records the 10 EMIL motors' positions (degrees, motor
+convention) and currents (motor units, ``current.py``) and the fingertip touch sensor,
+and calls ``on_frame`` (for cameras); ``on_step`` is called after every physics step (for
+audio). It ends by checking the outcome: how far and where the object moved, whether it
+was lifted, dropped or missed, and whether the action achieved what its name says.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .actions import ObjectFrame, Trajectory, action_script, plan
+from .current import CurrentModel
+from .kinematics import ARM_JOINTS
+from .motors import EMIL_MOTORS, MOTORS
+from .objects import spawn
+from .objects.builder import BuiltObject
+from .objects.spawn import Placement, draw_placement
+from .touch import TouchSensor
+from .world import TIME_STEP
+
+FRAME_RATE = 30
+STEPS_PER_FRAME = round(1.0 / (FRAME_RATE * TIME_STEP))  # 8
+CLOSED_CURL = -1.25  # rad per finger segment when the hand closes
+HAND_SPEED = 1.5  # rad/s of the finger servos
+SUCCESS_SHIFT = 0.02  # m an object must move for push, pull (along x)
+SUCCESS_SCOOT = 0.03  # m sideways for scoot
+SUCCESS_RISE = 0.05  # m for lift
+HAND_GOALS = {
+    "open": {"r_indexfingers_x": 0.0, "r_thumb_x": 0.0},
+    "close": {"r_indexfingers_x": CLOSED_CURL, "r_thumb_x": CLOSED_CURL},
+    "close_index": {"r_indexfingers_x": CLOSED_CURL},
+    "bend_thumb": {"r_thumb_x": CLOSED_CURL},
+}
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What the action did to the object."""
+
+    action: str
+    success: bool
+    displacement: tuple[float, float, float]  # final minus initial object position, m
+    max_rise: float  # highest the object got above its start, m
+    lifted: bool
+    dropped: bool
+    missed: bool
+    fell_off: bool
+    reason: str
+    ik_error: float  # worst inverse-kinematics miss of the plan, m
+
+    def as_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+@dataclass
+class EpisodeRecord:
+    """The 30 Hz readings of one episode and its outcome."""
+
+    object_name: str
+    action: str
+    seed: int
+    placement: Placement
+    time: np.ndarray  # [N] s since the episode started
+    position_deg: np.ndarray  # [N, 10] EMIL motor order, motor-convention degrees
+    current: np.ndarray  # [N, 10] mA (MX-64) or raw units (SR-SEED56)
+    touch_time: np.ndarray  # [N] s, time of the latest touch sample
+    touch_count: np.ndarray  # [N] samples so far
+    touch: np.ndarray  # [N, 3] counts (1 mN)
+    object_position: np.ndarray  # [N, 3] m
+    phase: np.ndarray  # [N] index into ``phases``
+    phases: list[str]
+    outcome: Outcome
+    trajectory: Trajectory = field(repr=False)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.time)
+
+
+def _seeds(seed: int) -> list[int]:
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(4)]
+
+
+def object_frame(world, obj: BuiltObject) -> ObjectFrame:
+    boxes = [world.bc.getAABB(obj.body, link) for link in obj.links]
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
+    return ObjectFrame(lo, hi, float(world.marked_spot[2]))
+
+
+def run_episode(
+    world,
+    object_name: str,
+    action: str,
+    seed: int,
+    on_step: Callable[[int], None] | None = None,
+    on_frame: Callable[[int], None] | None = None,
+) -> EpisodeRecord:
+    """Play ``action`` on ``object_name`` in a freshly made world (robot at home, no object yet)."""
+    action_script(action)  # unknown action: one clear error before anything happens
+    placement_seed, plan_seed, current_seed, touch_seed = _seeds(seed)
+    robot, bc = world.robot, world.bc
+    obj = spawn(world, object_name, placement_seed)
+    traj = plan(action, object_frame(world, obj), robot.joint_angles(ARM_JOINTS), plan_seed)
+    currents = CurrentModel(current_seed)
+    touch = TouchSensor(world, touch_seed)
+    arm_idx = [robot.joint_index[j] for j in ARM_JOINTS]
+    n_frames = math.ceil(traj.duration * FRAME_RATE) + 1
+    n_steps = (n_frames - 1) * STEPS_PER_FRAME + 1
+    specs = [MOTORS[m] for m in EMIL_MOTORS]
+    pos_deg = np.empty((n_frames, 10))
+    cur = np.empty((n_frames, 10))
+    t_touch = np.empty(n_frames)
+    n_touch = np.empty(n_frames, dtype=np.int64)
+    f_touch = np.empty((n_frames, 3))
+    obj_pos = np.empty((n_frames, 3))
+    phase = np.empty(n_frames, dtype=np.int64)
+    tau_sum = np.zeros(10)
+    vel_sum = np.zeros(10)
+    n_sum = 0
+    seg_index = -1
+    t_start = world.time
+    effort = [MOTORS[j].servo == "MX-64" and 6.0 or 1.2 for j in ARM_JOINTS]
+    for step in range(n_steps):
+        t = step * TIME_STEP
+        k = traj.segment_at(t)
+        if k != seg_index:
+            seg_index = k
+            hand = traj.segments[k].hand
+            if hand is not None:
+                robot.command_many(HAND_GOALS[hand], speed=HAND_SPEED)
+        if step % STEPS_PER_FRAME == 0:
+            f = step // STEPS_PER_FRAME
+            q, v, tau = robot.read()
+            if n_sum:
+                tau, v = tau_sum / n_sum, vel_sum / n_sum
+            tau_sum[:] = 0.0
+            vel_sum[:] = 0.0
+            n_sum = 0
+            pos_deg[f] = [s.to_motor_deg(x) for s, x in zip(specs, q)]
+            cur[f] = currents.read(tau, v)
+            t_touch[f], n_touch[f], f_touch[f] = touch.reading()
+            t_touch[f] -= t_start if n_touch[f] else 0.0
+            obj_pos[f] = bc.getBasePositionAndOrientation(obj.body)[0]
+            phase[f] = k
+            if on_frame is not None:
+                on_frame(f)
+            if step == n_steps - 1:
+                break
+        q_goal, qd_goal = traj.at(t, k)
+        bc.setJointMotorControlArray(
+            robot.body, arm_idx, bc.POSITION_CONTROL, targetPositions=q_goal.tolist(),
+            targetVelocities=qd_goal.tolist(), forces=effort, positionGains=[0.25] * 6, velocityGains=[1.0] * 6,
+        )
+        world.step()
+        touch.update()
+        _, v, tau = robot.read()
+        tau_sum += tau
+        vel_sum += v
+        n_sum += 1
+        if on_step is not None:
+            on_step(step)
+    outcome = judge(action, obj_pos, phase, [s.phase for s in traj.segments], float(world.marked_spot[2]),
+                    max(s.ik_error for s in traj.segments))
+    return EpisodeRecord(
+        object_name, action, seed, draw_placement(placement_seed), np.arange(n_frames) / FRAME_RATE, pos_deg, cur,
+        t_touch, n_touch, f_touch, obj_pos, phase, [s.phase for s in traj.segments], outcome, traj,
+    )
+
+
+def judge(action: str, obj_pos: np.ndarray, phase: np.ndarray, phases: list[str], table_z: float,
+          ik_error: float) -> Outcome:
+    """Decide what happened from the object's track over the episode."""
+    p0, p1 = obj_pos[0], obj_pos[-1]
+    d = p1 - p0
+    rise = float(obj_pos[:, 2].max() - p0[2])
+    lifted = rise >= SUCCESS_RISE
+    dropped = False
+    if lifted and "hold" in phases:
+        hold = phase == phases.index("hold")
+        dropped = bool(hold.any() and (obj_pos[hold, 2] - p0[2]).min() < 0.5 * SUCCESS_RISE)
+    fell_off = bool(p1[2] < table_z - 0.05)
+    moved = float(np.linalg.norm(d[:2]))
+    missed = moved < 0.005 and rise < 0.005
+    if action == "push":
+        success, reason = d[0] >= SUCCESS_SHIFT, f"moved {d[0] * 100:+.1f} cm away from the robot"
+    elif action == "pull":
+        success, reason = -d[0] >= SUCCESS_SHIFT, f"moved {-d[0] * 100:+.1f} cm towards the robot"
+    elif action == "lift":
+        success = lifted and not dropped and abs(d[2]) < 0.02
+        reason = f"rose {rise * 100:.1f} cm" + (", dropped during the hold" if dropped else "")
+    else:
+        success = abs(d[1]) >= SUCCESS_SCOOT and abs(d[1]) > abs(d[0])
+        reason = f"moved {d[1] * 100:+.1f} cm sideways, {d[0] * 100:+.1f} cm forward"
+    if missed:
+        reason = "missed: the object did not move; " + reason
+    if fell_off:
+        success, reason = False, "fell off the table; " + reason
+    return Outcome(action, bool(success), (float(d[0]), float(d[1]), float(d[2])), rise, lifted, dropped, missed,
+                   fell_off, reason, ik_error)

@@ -1,0 +1,60 @@
+"""Success table of the four actions on all 30 objects over several seeds (parallel).
+
+    .venv/bin/python scripts/action_success.py [--seeds 1,2,3] [--workers 2] [--objects all]
+
+Prints one line per failing episode with the reason, then a table: objects x actions,
+successes out of seeds, and the overall rate.
+"""
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import time
+
+
+def _one(job):
+    from nico_sim.episode import run_episode
+    from nico_sim.world import World
+
+    name, action, seed = job
+    with World(seed=0) as w:
+        rec = run_episode(w, name, action, seed)
+    o = rec.outcome
+    return name, action, seed, o.success, o.reason, rec.n_frames, float(rec.current[:, :8].max())
+
+
+def main() -> int:
+    from nico_sim.actions import ACTIONS
+    from nico_sim.objects import object_names
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--objects", default="all")
+    args = ap.parse_args()
+    seeds = [int(s) for s in args.seeds.split(",")]
+    names = object_names() if args.objects == "all" else tuple(args.objects.split(","))
+    jobs = [(n, a, s) for n in names for a in ACTIONS for s in seeds]
+    t0 = time.perf_counter()
+    with mp.get_context("spawn").Pool(args.workers) as pool:
+        results = pool.map(_one, jobs, chunksize=1)
+    ok = {}
+    frames = []
+    for name, action, seed, success, reason, n, cmax in results:
+        ok[(name, action)] = ok.get((name, action), 0) + int(success)
+        frames.append(n)
+        if not success:
+            print(f"FAIL {name:20s} {action:6s} seed {seed}: {reason}")
+    print(f"\n| object | {' | '.join(ACTIONS)} |\n|---|{'---|' * len(ACTIONS)}")
+    for name in names:
+        print(f"| {name} | " + " | ".join(f"{ok[(name, a)]}/{len(seeds)}" for a in ACTIONS) + " |")
+    total = sum(ok.values())
+    per_action = {a: sum(ok[(n, a)] for n in names) for a in ACTIONS}
+    print("| **all** | " + " | ".join(f"{per_action[a]}/{len(names) * len(seeds)}" for a in ACTIONS) + " |")
+    print(f"\n{total}/{len(jobs)} episodes achieved their action ({100 * total / len(jobs):.1f} %); "
+          f"frames per episode {min(frames)}..{max(frames)}; wall {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

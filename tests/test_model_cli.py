@@ -1,0 +1,106 @@
+"""The command line: a tiny end-to-end run, resume, figures, and one-line errors (exit 2)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from collect.packed import make_synthetic_corpus
+from model.cli import main
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    return make_synthetic_corpus(tmp_path_factory.mktemp("corpus"), 16, seed=2, max_len=20,
+                                 teacher_variants=1)
+
+
+def error_of(capsys, argv) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    return err
+
+
+def test_train_resume_and_figures(corpus, tmp_path, capsys):
+    run = tmp_path / "run"
+    base = ["train", "--corpus", str(corpus), "--splits", "2", "--patience", "5",
+            "--out", str(run), "--no-progress", "--model", "mtrnn", "--modalities", "sm,vi"]
+    assert main(base + ["--epochs", "2"]) == 0
+    assert "symbol_accuracy:" in capsys.readouterr().out
+    assert main(["train", "--corpus", str(corpus), "--out", str(run), "--resume",
+                 "--epochs", "3", "--no-progress"]) == 0
+    stored = json.loads((run / "config.json").read_text())
+    assert stored["epochs"] == 3 and stored["model"]["modalities"] == ["sm", "vi"]
+    assert json.loads((run / "results.json").read_text())["epochs"] == [3, 3]
+    capsys.readouterr()
+    assert main(["figures", str(run), "--sample", "3"]) == 0
+    paths = capsys.readouterr().out.split()
+    assert sorted(p.rsplit("/", 1)[1] for p in paths) == [
+        "cell_assemblies.png", "sample_3.png", "timescales.png"]
+    for p in paths:
+        assert open(p, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_synth_writes_a_corpus(tmp_path, capsys):
+    assert main(["synth", "--out", str(tmp_path / "c"), "--samples", "5", "--max-len", "12"]) == 0
+    assert (tmp_path / "c" / "packed" / "original.npz").is_file()
+    assert (tmp_path / "c" / "packed" / "teacher.npz").is_file()
+
+
+def test_table_command_writes_markdown_and_csv(corpus, tmp_path, capsys):
+    out = tmp_path / "t2"
+    # one split of one epoch per cell keeps this quick; the format is what is checked
+    assert main(["table2", "--corpus", str(corpus), "--splits", "1", "--epochs", "1",
+                 "--out", str(out), "--no-progress"]) == 0
+    text = (out / "table2.md").read_text()
+    assert "| Sensory input | au + sm + vi |" in text and " ± n/a" in text
+    assert len((out / "table2.csv").read_text().splitlines()) == 1 + 7
+
+
+def test_bad_input_gives_one_line_and_exit_2(corpus, tmp_path, capsys):
+    assert "corpus directory not found" in error_of(
+        capsys, ["train", "--corpus", str(tmp_path / "none"), "--out", str(tmp_path / "r")])
+    assert "unknown modality 'ir'" in error_of(
+        capsys, ["train", "--corpus", str(corpus), "--modalities", "au,ir"])
+    partial = make_synthetic_corpus(tmp_path / "partial", 6, seed=1, max_len=10,
+                                    teacher_variants=0, modalities=("au", "sm"))
+    assert "no 'vi' stream" in error_of(
+        capsys, ["train", "--corpus", str(partial), "--out", str(tmp_path / "r2")])
+    glove = tmp_path / "bad.txt"
+    glove.write_text("push 1 2\nball 1\n")
+    assert "malformed GloVe file" in error_of(
+        capsys, ["train", "--corpus", str(corpus), "--representation", "word",
+                 "--glove", str(glove), "--out", str(tmp_path / "r3")])
+    assert "needs --glove PATH" in error_of(
+        capsys, ["train", "--corpus", str(corpus), "--representation", "word"])
+    assert "nothing to resume" in error_of(
+        capsys, ["train", "--corpus", str(corpus), "--resume", "--out", str(tmp_path / "r4")])
+    assert "invalid choice" in error_of(capsys, ["train", "--corpus", str(corpus), "--model", "gru"])
+    assert not (tmp_path / "r").exists() and not (tmp_path / "r3").exists()
+
+
+def test_word_representation_trains_with_a_glove_file(corpus, tmp_path, capsys):
+    from collect.packed import load_packed
+
+    vocabulary = [str(w) for w in load_packed(corpus).vocabulary]
+    rng = torch.Generator().manual_seed(0)
+    lines = [f"{w} " + " ".join(f"{v:.4f}" for v in torch.randn(6, generator=rng).tolist())
+             for w in vocabulary + ["unused"]]
+    (tmp_path / "glove.txt").write_text("\n".join(lines) + "\n")
+    run = tmp_path / "word"
+    assert main(["train", "--corpus", str(corpus), "--representation", "word", "--glove",
+                 str(tmp_path / "glove.txt"), "--splits", "1", "--epochs", "2", "--out", str(run),
+                 "--no-progress"]) == 0
+    coding = json.loads((run / "coding.json").read_text())
+    assert coding["representation"] == "word" and len(coding["vectors"][0]) == 6
+    assert json.loads((run / "config.json").read_text())["model"]["loss"] == "mse"

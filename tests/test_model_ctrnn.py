@@ -1,0 +1,147 @@
+"""CTRNN layers: the update, the timescales, the adjacent wiring and the fused recurrence."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+import model.fused as fused
+from model.ctrnn import CTRNNStack, adjacent_mask, elman_reference, timescales
+from model.fused import recurrence
+
+SIZES = (3, 5, 4)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def stack(variant: str, members: int = 1) -> CTRNNStack:
+    return CTRNNStack(SIZES, (2.0, 5.0, 50.0), variant,
+                      [torch.Generator().manual_seed(s) for s in range(members)])
+
+
+def run_stack(net: CTRNNStack, x: torch.Tensor, z0: torch.Tensor, impl: str = "fused") -> torch.Tensor:
+    """x [B, T, IO] through member 0 -> z [B, T, H]."""
+    a, c, V = net.coefficients()
+    Z = recurrence(x.permute(1, 0, 2)[:, None], c[:, :SIZES[0]], c * net.b, a, V, z0[None],
+                   impl=impl)
+    return Z[:, 0].permute(1, 0, 2)
+
+
+def test_all_tau_one_is_an_elman_step():
+    net = stack("ctrnn")
+    with torch.no_grad():
+        net.b.normal_()
+    assert torch.equal(net.taus(), torch.ones(1, sum(SIZES)))
+    x = torch.randn(2, 6, SIZES[0])
+    z0 = torch.randn(2, sum(SIZES))
+    W, b = net.masked_weights()[0], net.b[0]
+    expected, z = [], z0
+    for t in range(6):  # Elman: z_t = x_t + W tanh(z_{t-1}) + b, no leak
+        z = torch.cat([x[:, t], torch.zeros(2, 9)], 1) + torch.tanh(z) @ W.T + b
+        expected.append(z)
+    got = run_stack(net, x, z0)
+    assert torch.allclose(got, torch.stack(expected, 1), atol=1e-6)
+
+
+def test_literal_update_matches_the_fused_recurrence():
+    net = stack("amtrnn")
+    with torch.no_grad():
+        net.U.normal_(0, 0.5)
+        net.b.normal_()
+    x = torch.randn(3, 9, SIZES[0])
+    z0 = torch.randn(3, sum(SIZES))
+    padded = torch.cat([x, torch.zeros(3, 9, 9)], 2)
+    literal = elman_reference(padded, net.masked_weights()[0], net.b[0], net.taus()[0], z0)
+    assert torch.allclose(run_stack(net, x, z0), literal, atol=1e-5)
+
+
+def test_zero_U_gives_tau0_and_variants_differ():
+    tau0 = torch.tensor([2.0] * 3 + [5.0] * 5 + [50.0] * 4)
+    assert torch.allclose(stack("amtrnn").taus()[0], tau0)
+    assert torch.equal(stack("mtrnn").taus()[0], tau0)
+    assert torch.equal(stack("ctrnn").taus()[0], torch.ones(12))
+    U = torch.full((12,), 0.3)
+    assert torch.allclose(timescales("amtrnn", tau0, U), 1 + (tau0 - 1) * torch.exp(U))
+    assert stack("mtrnn").U is None and stack("ctrnn").U is None
+
+
+def test_gradients_reach_the_timescale_weights():
+    net = stack("amtrnn")
+    x = torch.randn(2, 8, SIZES[0])
+    run_stack(net, x, torch.zeros(2, 12))[:, -1].pow(2).sum().backward()
+    assert net.U.grad is not None
+    for lo, hi in ((0, 3), (3, 8), (8, 12)):  # every layer's timescales get a signal
+        assert net.U.grad[0, lo:hi].abs().sum() > 0
+
+
+def test_adjacent_wiring_is_structural():
+    mask = adjacent_mask(SIZES)
+    assert not mask[:3, 8:].any() and not mask[8:, :3].any()
+    assert mask[:3, :8].all() and mask[3:8].all() and mask[8:, 3:].all()
+    net = stack("mtrnn")
+    x = torch.randn(2, 10, SIZES[0])
+    before = run_stack(net, x, torch.zeros(2, 12))
+    with torch.no_grad():  # even explicit weights between IO and Cs have no effect
+        net.W[0, :3, 8:] = 5.0
+        net.W[0, 8:, :3] = -5.0
+    assert torch.equal(run_stack(net, x, torch.zeros(2, 12)), before)
+    run_stack(net, x, torch.zeros(2, 12)).sum().backward()
+    assert net.W.grad[0, :3, 8:].abs().sum() == 0 and net.W.grad[0, 8:, :3].abs().sum() == 0
+    # Cs cannot reach IO within one step: the first IO state ignores the initial Cs state
+    z0 = torch.zeros(2, 12)
+    z0[:, 8:] = 3.0
+    assert torch.equal(run_stack(net, x, z0)[:, 0, :3], run_stack(net, x, torch.zeros(2, 12))[:, 0, :3])
+
+
+def test_recurrent_init_is_orthogonal_per_layer():
+    W = stack("ctrnn").W[0]
+    io_block = W[:3, :8]  # IO hears IO and Cf: rows orthonormal
+    assert torch.allclose(io_block @ io_block.T, torch.eye(3), atol=1e-5)
+    cs_block = W[8:, 3:]
+    assert torch.allclose(cs_block @ cs_block.T, torch.eye(4), atol=1e-5)
+
+
+@pytest.mark.parametrize("steps", [17, 150])  # 150 crosses the backward's 64-step chunks
+@pytest.mark.parametrize("with_last", [False, True])
+@pytest.mark.parametrize("with_input", [False, True])
+def test_fused_matches_reference_values_and_gradients(steps, with_last, with_input):
+    g = torch.Generator().manual_seed(steps)
+    K, B, H, I = 3, 4, 6, 2
+    dt = torch.float64
+    x = torch.randn(steps, K, B, I, dtype=dt, generator=g) if with_input else None
+    cx = torch.rand(K, I, dtype=dt, generator=g).requires_grad_() if with_input else None
+    cb = torch.randn(K, H, dtype=dt, generator=g).requires_grad_()
+    a = torch.rand(K, H, dtype=dt, generator=g).requires_grad_()
+    V = (0.5 * torch.randn(K, H, H, dtype=dt, generator=g)).requires_grad_()
+    z0 = torch.randn(K, B, H, dtype=dt, generator=g).requires_grad_()
+    last = torch.randint(0, steps, (K, B), generator=g) if with_last else None
+    inputs = [t for t in (cx, cb, a, V, z0) if t is not None]
+    results = []
+    for impl in ("fused", "reference"):
+        out = recurrence(x, cx, cb, a, V, z0, last, steps=steps, impl=impl)
+        weight = torch.randn(out.shape, dtype=dt, generator=torch.Generator().manual_seed(1))
+        results.append([out, *torch.autograd.grad((out * weight).sum(), inputs)])
+    for got, want in zip(*results):
+        assert torch.allclose(got, want, rtol=1e-10, atol=1e-10)
+
+
+def test_fused_refuses_a_second_backward():
+    cb = torch.zeros(1, 4, requires_grad=True)
+    out = recurrence(torch.zeros(5, 1, 2, 2), torch.ones(1, 2), cb, torch.full((1, 4), 0.5),
+                     torch.eye(4)[None], torch.zeros(1, 2, 4), torch.tensor([[4, 2]]))
+    out.sum().backward(retain_graph=True)
+    with pytest.raises(RuntimeError, match="one backward per forward"):
+        out.sum().backward()
+
+
+def test_workspace_reuses_buffers_without_leaking_state():
+    args = (torch.randn(30, 2, 3, 2), torch.ones(2, 2), torch.zeros(2, 5), torch.full((2, 5), 0.3),
+            0.3 * torch.randn(2, 5, 5), torch.zeros(2, 3, 5), torch.full((2, 3), 29))
+    first = recurrence(*args)
+    fused._WORKSPACE.give(fused._WORKSPACE.take(31, torch.zeros(2, 3, 5)).fill_(7.0))
+    assert torch.equal(recurrence(*args), first)

@@ -1,0 +1,232 @@
+"""VGG16 fc6 features (weights loading included) and the corpus PCA."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from collect import emil_files as ef
+from collect import vision_features as vf
+
+SIZE = 32  # the smallest input VGG16 takes; keeps the tests fast on CPU
+
+
+@pytest.fixture(scope="module")
+def model():
+    return vf.build_fc6_model(seed=0)
+
+
+@pytest.fixture(scope="module")
+def weights_file(tmp_path_factory, model):
+    """A saved truncated VGG16 state dict (features.* + classifier.0.*) as a user would save
+    it, except that the 4096 x 25088 fc6 weight is a broadcast view of one random row:
+    torch.save stores only a tensor's storage, so the file has the real keys and shapes but
+    takes 59 MB instead of 470 MB."""
+    state = dict(model.state_dict())
+    gen = torch.Generator().manual_seed(99)
+    w = state["classifier.0.weight"]
+    state["classifier.0.weight"] = torch.randn(w.shape[1], generator=gen).expand(w.shape)
+    state["features.0.bias"] = torch.randn(64, generator=gen)
+    path = tmp_path_factory.mktemp("weights") / "vgg16_fc6.pt"
+    torch.save(state, path)
+    return path, state
+
+
+def frames(n: int, seed: int = 0, h: int = 40, w: int = 60) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, (n, h, w, 3), dtype=np.uint8)
+
+
+# --- features --------------------------------------------------------------------------
+
+def test_fc6_features_are_4096_relu_outputs_per_frame(model):
+    f = vf.fc6_features(model, frames(5), input_size=SIZE, batch_size=2)
+    assert f.shape == (5, vf.FC6_DIM) and f.dtype == np.float32
+    assert f.min() >= 0 and (f > 0).mean() > 0.1
+    one = vf.fc6_features(model, frames(5)[3:4], input_size=SIZE)
+    np.testing.assert_allclose(one[0], f[3], rtol=1e-4, atol=1e-5)  # batching does not matter
+
+
+def test_random_weights_are_seeded(model):
+    state = torch.get_rng_state()
+    again = vf.build_fc6_model(seed=0)
+    assert torch.equal(state, torch.get_rng_state())  # the global RNG is left alone
+    other = vf.build_fc6_model(seed=1)
+    x = frames(2, seed=4)
+    a = vf.fc6_features(model, x, SIZE)
+    np.testing.assert_array_equal(a, vf.fc6_features(again, x, SIZE))
+    assert not np.allclose(a, vf.fc6_features(other, x, SIZE))
+
+
+def test_frames_are_resized_and_imagenet_normalised():
+    mean_colour = np.round(vf.IMAGENET_MEAN * 255).astype(np.uint8)
+    x = vf.preprocess_frames(np.broadcast_to(mean_colour, (2, 50, 70, 3)).copy(), 48)
+    assert x.shape == (2, 3, 48, 48) and x.dtype == np.float32
+    assert np.abs(x).max() < 0.01
+    with pytest.raises(ValueError, match="too small"):
+        vf.preprocess_frames(frames(1), 16)
+    with pytest.raises(ValueError, match="uint8"):
+        vf.preprocess_frames(frames(1).astype(np.float32), SIZE)
+
+
+# --- weights ---------------------------------------------------------------------------
+
+def test_state_dict_file_loads_exactly(weights_file):
+    path, state = weights_file
+    loaded, used = vf.load_fc6_model(str(path))
+    assert used.startswith(f"file:{path}:sha256=") and len(used.rsplit("=", 1)[1]) == 16
+    got = loaded.state_dict()
+    assert set(got) == set(state)
+    assert all(torch.equal(got[k], state[k]) for k in state)
+    assert vf.fc6_features(loaded, frames(1), SIZE).shape == (1, vf.FC6_DIM)
+
+
+def test_full_vgg16_state_dicts_are_accepted(model):
+    full = dict(model.state_dict())
+    full["classifier.3.weight"] = torch.zeros(2, 2)  # fc7 / fc8 entries are ignored
+    full["classifier.6.bias"] = torch.zeros(3)
+    target = vf.build_fc6_model(seed=5)
+    vf.load_state_dict_into(target, full, "test")
+    assert torch.equal(target.state_dict()["features.0.weight"], full["features.0.weight"])
+
+
+def test_mismatched_state_dicts_fail_clearly(tmp_path, model):
+    target = vf.build_fc6_model(seed=5)
+    partial = {k: v for k, v in model.state_dict().items() if not k.startswith("classifier")}
+    with pytest.raises(vf.VisionWeightsError, match=r"missing keys \['classifier.0.weight'"):
+        vf.load_state_dict_into(target, partial, "test")
+    extra = {**model.state_dict(), "fc.weight": torch.zeros(1)}
+    with pytest.raises(vf.VisionWeightsError, match=r"unexpected keys \['fc.weight'\]"):
+        vf.load_state_dict_into(target, extra, "test")
+    wrong = {**model.state_dict(), "features.0.weight": torch.zeros(64, 1, 3, 3)}
+    with pytest.raises(vf.VisionWeightsError, match=r"features.0.weight has shape \(64, 1, 3, 3\)"):
+        vf.load_state_dict_into(target, wrong, "test")
+    bad = tmp_path / "bad.pt"
+    torch.save(torch.zeros(3), bad)
+    with pytest.raises(vf.VisionWeightsError, match="expected a state dict"):
+        vf.load_fc6_model(str(bad))
+    bad.write_bytes(b"garbage")
+    with pytest.raises(vf.VisionWeightsError, match="cannot load"):
+        vf.load_fc6_model(str(bad))
+    with pytest.raises(vf.VisionWeightsError, match="'imagenet', 'random', 'auto'"):
+        vf.load_fc6_model(str(tmp_path / "missing.pt"))
+
+
+def test_imagenet_weights_come_only_from_the_local_cache(tmp_path, monkeypatch, weights_file):
+    monkeypatch.setattr(torch.hub, "_hub_dir", str(tmp_path / "hub"))
+    cache = vf.imagenet_cache_path()
+    assert cache == tmp_path / "hub" / "checkpoints" / "vgg16-397923af.pth"
+    with pytest.raises(vf.VisionWeightsError, match="not cached.*vgg16-397923af.pth"):
+        vf.load_fc6_model("imagenet")
+    with pytest.warns(UserWarning, match="random weights"):
+        _, used = vf.load_fc6_model("auto", seed=4)
+    assert used == "random:seed=4"
+    assert not cache.exists()  # nothing was downloaded
+    cache.parent.mkdir(parents=True)
+    cache.symlink_to(weights_file[0])
+    loaded, used = vf.load_fc6_model("auto")
+    assert used == "imagenet:IMAGENET1K_V1"
+    assert torch.equal(loaded.state_dict()["features.0.bias"], weights_file[1]["features.0.bias"])
+
+
+def test_random_weights_description():
+    _, used = vf.load_fc6_model("random", seed=2)
+    assert used == "random:seed=2"
+
+
+# --- PCA -------------------------------------------------------------------------------
+
+def low_rank_data(n=300, d=40, seed=0):
+    rng = np.random.default_rng(seed)
+    basis = np.linalg.qr(rng.normal(size=(d, 3)))[0].T  # 3 orthonormal directions
+    raw = rng.normal(size=(n, 3))
+    white = np.linalg.qr(raw - raw.mean(0))[0] * np.sqrt(n - 1)  # exactly uncorrelated, var 1
+    scores = white * [10.0, 5.0, 2.0]
+    return 7.0 + scores @ basis + rng.normal(0, 0.01, (n, d)), basis
+
+
+def test_pca_recovers_the_main_directions_in_order():
+    x, basis = low_rank_data()
+    pca = vf.fit_pca(x, 3)
+    assert pca.components.shape == (3, 40)
+    np.testing.assert_allclose(np.abs(np.sum(pca.components * basis, axis=1)), 1.0, atol=1e-4)
+    assert list(pca.explained_variance) == sorted(pca.explained_variance, reverse=True)
+    np.testing.assert_allclose(pca.mean, x.mean(0))
+    z = pca.transform(x)
+    assert z.shape == (300, 3) and z.dtype == np.float32
+    np.testing.assert_allclose(z.var(0, ddof=1), pca.explained_variance, rtol=1e-4)
+
+
+def test_pca_sign_convention_makes_the_largest_coefficient_positive():
+    x, _ = low_rank_data(seed=3)
+    for comps in (vf.fit_pca(x, 3).components, vf.fit_pca(-x, 3).components):
+        rows = np.arange(3)
+        assert (comps[rows, np.abs(comps).argmax(1)] > 0).all()
+    np.testing.assert_allclose(vf.fit_pca(x, 3).components, vf.fit_pca(-x, 3).components, atol=1e-8)
+
+
+@pytest.mark.parametrize("d", [40, 520])  # dense eigh and Lanczos paths
+def test_streaming_pca_matches_in_memory_pca(d):
+    x, _ = low_rank_data(n=80, d=d, seed=1)
+    acc = vf.PCAAccumulator(d)
+    for chunk in np.array_split(x, 7):
+        acc.update(chunk)
+    a, b = acc.fit(3), vf.fit_pca(x, 3)
+    assert acc.n == 80
+    np.testing.assert_allclose(a.mean, b.mean, atol=1e-9)
+    np.testing.assert_allclose(a.components, b.components, atol=1e-6)
+    np.testing.assert_allclose(a.explained_variance, b.explained_variance, rtol=1e-6)
+
+
+def test_pca_rejects_impossible_requests():
+    with pytest.raises(ValueError, match="19 PCA components to 5 rows"):
+        vf.fit_pca(np.zeros((5, 30)), 19)
+    with pytest.raises(ValueError, match="dimension"):
+        vf.fit_pca(np.ones((30, 5)), 3).transform(np.zeros((2, 4)))
+
+
+def test_pca_is_saved_with_the_corpus_and_loads_back(tmp_path):
+    x, _ = low_rank_data()
+    pca = vf.fit_pca(x, 3)
+    path = vf.save_pca(tmp_path / vf.VISION_PCA_FILE, pca, "random:seed=0", 64)
+    stored = vf.load_pca(path)
+    assert (stored.weights, stored.input_size, stored.pca.n_samples) == ("random:seed=0", 64, 300)
+    np.testing.assert_array_equal(stored.pca.transform(x[:5]), pca.transform(x[:5]))
+    with pytest.raises(ef.EmilFormatError, match="vision PCA"):
+        vf.load_pca(tmp_path / "none.npz")
+
+
+# --- corpus ----------------------------------------------------------------------------
+
+def write_tiny_sample(corpus, number: int, n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    start = ef.sample_clock_offset_s(number)
+    def synced():
+        return ef.SyncedData(rng.uniform(-20, 20, (n, 10)), rng.uniform(0, 200, (n, 10)),
+                             ef.frame_isotimes(start + 0.2, n), [""] * n, np.zeros(n),
+                             np.zeros((n, 3)))
+    feats = {k: rng.normal(size=(n, d)) for k, d in ef.FEATURE_DIMS.items() if k != "vi"}
+    return ef.write_sample(corpus, number, "push", "red car", {"left": synced(), "right": synced()},
+                           np.zeros((int(48000 * (n / 30 + 0.5)), 2)), ef.isotime(start),
+                           {"left": frames(n, seed, 32, 48), "right": frames(n, seed + 1, 32, 48)},
+                           features=feats)
+
+
+def test_corpus_vision_features_fit_pca_and_extend_every_sample(tmp_path, model):
+    dirs = [write_tiny_sample(tmp_path, i, 12, i) for i in range(2)]
+    stored = vf.add_vision_features(tmp_path, model, "random:seed=0", input_size=SIZE, batch_size=8)
+    assert stored.pca.components.shape == (vf.VI_DIM, vf.FC6_DIM)
+    assert vf.load_pca(tmp_path / vf.VISION_PCA_FILE).weights == "random:seed=0"
+    assert not (tmp_path / ".vision-cache").exists()
+    for d in dirs:
+        feats = ef.read_features(d)
+        assert feats["vi"].shape == (12, vf.VI_DIM)
+        assert ef.read_manifest(d)["files"] == ef.file_checksums(d)  # manifest refreshed
+    both = np.concatenate([ef.read_features(d)["vi"] for d in dirs])
+    np.testing.assert_allclose(both.mean(0), 0, atol=1e-3)  # fitted on exactly these frames
+
+    new = write_tiny_sample(tmp_path, 2, 12, 7)
+    vi = vf.project_sample(new, model, "random:seed=0", vf.load_pca(tmp_path / vf.VISION_PCA_FILE))
+    fc6 = vf.fc6_features(model, ef.read_video(new / "right_cam_vision_full.mp4"), SIZE)
+    np.testing.assert_allclose(vi, stored.pca.transform(fc6.astype(np.float16)), atol=1e-4)
+    with pytest.raises(vf.VisionWeightsError, match="fitted on"):
+        vf.project_sample(new, model, "imagenet:IMAGENET1K_V1", stored)
