@@ -23,14 +23,14 @@ from .kinematics import ARM_JOINTS
 from .motors import EMIL_MOTORS, MOTORS
 from .objects import spawn
 from .objects.builder import BuiltObject
-from .objects.spawn import Placement, draw_placement
+from .objects.spawn import SETTLE_STEPS, Placement, draw_placement
 from .touch import TouchSensor
 from .world import TIME_STEP
 
 FRAME_RATE = 30
 STEPS_PER_FRAME = round(1.0 / (FRAME_RATE * TIME_STEP))  # 8
 CLOSED_CURL = -1.25  # rad per finger segment when the hand closes
-HAND_SPEED = 1.5  # rad/s of the finger servos
+HAND_SPEED = 1.1  # rad/s of the finger servos: under 10 motor degrees per 30 Hz row (EMIL rule)
 SUCCESS_SHIFT = 0.02  # m an object must move for push, pull (along x)
 SUCCESS_SCOOT = 0.03  # m sideways for scoot
 SUCCESS_RISE = 0.05  # m for lift
@@ -80,6 +80,7 @@ class EpisodeRecord:
     phases: list[str]
     outcome: Outcome
     trajectory: Trajectory = field(repr=False)
+    lead_s: float = SETTLE_STEPS * TIME_STEP  # simulated time from placing the object to the first frame
 
     @property
     def n_frames(self) -> int:
@@ -102,14 +103,28 @@ def run_episode(
     object_name: str,
     action: str,
     seed: int,
-    on_step: Callable[[int], None] | None = None,
+    on_object: Callable[[BuiltObject], None] | None = None,
+    on_step: Callable[[np.ndarray, np.ndarray], None] | None = None,
     on_frame: Callable[[int], None] | None = None,
 ) -> EpisodeRecord:
-    """Play ``action`` on ``object_name`` in a freshly made world (robot at home, no object yet)."""
+    """Play ``action`` on ``object_name`` in a freshly made world (robot at home, no object yet).
+
+    ``on_object(obj)`` is called once the object is placed, ``on_step(torque, speed)`` after
+    every physics step from then on (the 0.5 s the object settles included: the microphones
+    record from the moment the object is put down, before the first camera frame), and
+    ``on_frame(k)`` at each of the 30 Hz readings.
+    """
     action_script(action)  # unknown action: one clear error before anything happens
     placement_seed, plan_seed, current_seed, touch_seed = _seeds(seed)
     robot, bc = world.robot, world.bc
-    obj = spawn(world, object_name, placement_seed)
+    obj = spawn(world, object_name, placement_seed, settle=False)
+    if on_object is not None:
+        on_object(obj)
+    for _ in range(SETTLE_STEPS):
+        world.step()
+        if on_step is not None:
+            _, v, tau = robot.read()
+            on_step(tau, v)
     traj = plan(action, object_frame(world, obj), robot.joint_angles(ARM_JOINTS), plan_seed)
     currents = CurrentModel(current_seed)
     touch = TouchSensor(world, touch_seed)
@@ -168,7 +183,7 @@ def run_episode(
         vel_sum += v
         n_sum += 1
         if on_step is not None:
-            on_step(step)
+            on_step(tau, v)
     outcome = judge(action, obj_pos, phase, [s.phase for s in traj.segments], float(world.marked_spot[2]),
                     max(s.ik_error for s in traj.segments))
     return EpisodeRecord(

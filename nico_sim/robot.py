@@ -46,6 +46,10 @@ class Robot:
             self.link_index[info[12].decode()] = i
         self._motor_joints = {m: [self.joint_index[j] for j in MOTORS[m].joints] for m in EMIL_MOTORS}
         self._all_joints = [i for m in EMIL_MOTORS for i in self._motor_joints[m]]
+        # how a motor's torque is shared among the joints it drives: a tendon pulls the
+        # distal segment harder than the proximal one (a larger moment arm there), which keeps
+        # a fingertip pressed on an object from being bent back by its own proximal segment
+        self._torque_share = {m: _shares(MOTORS[m].joints) for m in EMIL_MOTORS}
         self.goals: dict[str, float] = {m: 0.0 for m in EMIL_MOTORS}
 
     # --- commands ------------------------------------------------------------------------
@@ -61,11 +65,10 @@ class Robot:
         if speed <= 0 or torque <= 0:
             raise ValueError(f"motor {motor}: speed and torque must be positive, got {speed}, {torque}")
         joints = self._motor_joints[motor]
-        per_joint = torque / len(joints)
-        for j in joints:
+        for j, share in zip(joints, self._torque_share[motor]):
             self.bc.setJointMotorControl2(
                 self.body, j, self.bc.POSITION_CONTROL, targetPosition=position, targetVelocity=0.0,
-                force=per_joint, maxVelocity=speed, positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN,
+                force=torque * share, maxVelocity=speed, positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN,
             )
         self.goals[motor] = position
 
@@ -99,7 +102,11 @@ class Robot:
             n = len(self._motor_joints[m])
             s = states[k : k + n]
             k += n
-            pos[i] = sum(x[0] for x in s) / n
+            if n > 1:  # a tendon motor reads its tendon's excursion: segments count within their stops
+                # (PyBullet's soft joint limits let a pressed segment overshoot its stop slightly)
+                pos[i] = sum(min(max(x[0], MOTORS[m].lower), MOTORS[m].upper) for x in s) / n
+            else:
+                pos[i] = s[0][0]
             vel[i] = sum(x[1] for x in s) / n
             tau[i] = sum(x[3] for x in s)
         return pos, vel, tau
@@ -139,6 +146,16 @@ class Robot:
         pose.update({"r_indexfingers_x": 0.0, "r_thumb_x": 0.0})
         pose.update(self.head_goal_towards(marked_spot))
         return pose
+
+
+DISTAL_SHARE = 0.7  # of a finger's tendon torque that acts on its distal joint
+
+
+def _shares(joints: tuple[str, ...]) -> list[float]:
+    if len(joints) == 1:
+        return [1.0]
+    fingers = {j.rsplit("_", 1)[0] for j in joints}
+    return [(DISTAL_SHARE if j.endswith("_dist") else 1.0 - DISTAL_SHARE) / len(fingers) for j in joints]
 
 
 def is_mx64(motor: str) -> bool:

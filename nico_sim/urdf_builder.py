@@ -38,13 +38,13 @@ EAR_XYZ_IN_HEAD = (0.0, 0.078, 0.0)
 UPPER_ARM = 0.175  # r_arm_x -> r_elbow_y
 FOREARM = 0.126  # r_elbow_y -> r_wrist_z
 WRIST = 0.074  # r_wrist_z -> r_wrist_x
-PALM_LENGTH = 0.048
+PALM_LENGTH = 0.040
 PALM_WIDTH = 0.105  # across the hand, the gap between fingers is this minus finger width
 PALM_HEIGHT = 0.036
-FINGER_PROXIMAL = 0.023
-FINGER_DISTAL = 0.019  # PALM_LENGTH + proximal + distal = 0.09, wrist_x to fingertip
+FINGER_PROXIMAL = 0.028
+FINGER_DISTAL = 0.022  # PALM_LENGTH + proximal + distal = 0.09, wrist_x to fingertip
 FINGER_RADIUS = 0.0065
-INDEX_HEIGHT_OFFSET = 0.012  # the two index fingers sit above and below the thumb
+INDEX_HEIGHT_OFFSET = 0.016  # the two index fingers sit above and below the thumb
 THUMB_RADIUS = FINGER_RADIUS + 0.001
 HAND_OPENING = PALM_WIDTH - 3 * FINGER_RADIUS - THUMB_RADIUS
 """Clear gap between the open index fingers and the thumb (m)."""
@@ -235,7 +235,7 @@ def _hand(links: list[Link], joints: list[Joint]) -> None:
     links.append(
         Link(
             "r_palm",
-            0.040,
+            0.035,
             [Shape("box", (PALM_WIDTH, PALM_HEIGHT, PALM_LENGTH), (0, 0, PALM_LENGTH / 2), color="skin")],
         )
     )
@@ -251,7 +251,7 @@ def _hand(links: list[Link], joints: list[Joint]) -> None:
         shapes = [Shape("cylinder", (radius, length), (0, 0, length / 2), color="skin")]
         if segment == "dist":
             shapes.append(Shape("sphere", (radius,), (0, 0, length), color="skin"))
-        links.append(Link(f"{joint_name}_link", 0.008 if segment == "prox" else 0.006, shapes))
+        links.append(Link(f"{joint_name}_link", 0.020 if segment == "prox" else 0.015, shapes))
         joints.append(
             Joint(
                 joint_name, "revolute", parent, f"{joint_name}_link", xyz,
@@ -316,16 +316,16 @@ def robot_model() -> tuple[list[Link], list[Joint]]:
     links += [
         Link("r_shoulder_z_link", 0.08, [Shape("sphere", (0.03,), color="grey")]),
         Link("r_shoulder_y_link", 0.05, [Shape("sphere", (0.026,), color="grey", collide=False)]),
-        Link("r_upper_arm", 0.16, [Shape("cylinder", (0.024, UPPER_ARM - 0.03), (UPPER_ARM / 2, 0, 0), ALONG_X)]),
+        Link("r_upper_arm", 0.10, [Shape("cylinder", (0.024, UPPER_ARM - 0.03), (UPPER_ARM / 2, 0, 0), ALONG_X)]),
         Link(
             "r_forearm",
-            0.12,
+            0.075,
             [
                 Shape("cylinder", (0.021, FOREARM), (FOREARM / 2, 0, 0), ALONG_X),
                 Shape("sphere", (0.025,), color="grey"),
             ],
         ),
-        Link("r_wrist", 0.05, [Shape("cylinder", (0.019, WRIST - 0.01), (0, 0, (WRIST - 0.01) / 2))]),
+        Link("r_wrist", 0.04, [Shape("cylinder", (0.019, WRIST - 0.01), (0, 0, (WRIST - 0.01) / 2))]),
     ]
     arm = lambda n, parent, child, xyz, axis, rpy=(0.0, 0.0, 0.0): Joint(  # noqa: E731
         n, "revolute", parent, child, xyz, rpy, axis, ARM_JOINT_LIMITS[n],

@@ -2,7 +2,8 @@
 
 Fixed physics step of 1/240 s, the engine's determinism settings on, gravity, and a
 seeded random generator for everything random in the scene. One client per process:
-opening a second World while one is open is an error.
+opening a second World while one is open is an error. ``renderer`` ("tiny" or "egl")
+prepares the client for the cameras' renderer before any body is loaded.
 """
 from __future__ import annotations
 
@@ -14,9 +15,10 @@ from . import urdf_builder as ub
 from .robot import Robot
 
 TIME_STEP = 1.0 / 240.0
-SOLVER_ITERATIONS = 50
+SOLVER_ITERATIONS = 100
 TABLE_FRICTION = 0.45
 FINGER_FRICTION = 1.5
+FINGER_STOP_FORCE = 20.0  # N m the finger joints' end stops can resist
 
 _open_worlds = 0
 
@@ -24,7 +26,7 @@ _open_worlds = 0
 class World:
     """Table, robot and (later) one object, stepped at 1/240 s without any display."""
 
-    def __init__(self, seed: int = 0):
+    def __init__(self, seed: int = 0, renderer: str = "tiny"):
         global _open_worlds
         if _open_worlds:
             raise RuntimeError("a World is already open in this process; close it first (one PyBullet client per process)")
@@ -33,6 +35,15 @@ class World:
         self.bc = bullet_client.BulletClient(connection_mode=p.DIRECT)
         _open_worlds += 1
         self._closed = False
+        self.renderer = renderer
+        if renderer != "tiny":  # the EGL plugin must be loaded before any body exists
+            from .cameras import prepare_renderer
+
+            try:
+                prepare_renderer(self.bc, renderer)
+            except Exception:
+                self.close()
+                raise
         bc = self.bc
         bc.resetSimulation()
         bc.setPhysicsEngineParameter(
@@ -47,7 +58,10 @@ class World:
         bc.changeDynamics(self.table, -1, lateralFriction=TABLE_FRICTION)
         for j, idx in self.robot.joint_index.items():
             if j in ub.FINGER_SEGMENTS:
+                # PyBullet's joint limits are soft; a finger's mechanical stop must hold against
+                # an object pressed into the open hand
                 bc.changeDynamics(self.robot_id, idx, lateralFriction=FINGER_FRICTION)
+                bc.changeDynamics(self.robot_id, idx, jointLimitForce=FINGER_STOP_FORCE)
         self.marked_spot = np.array(
             bc.getLinkState(self.table, 0, computeForwardKinematics=1)[4], dtype=float
         ) - np.array([0.0, 0.0, 0.00025])

@@ -191,8 +191,8 @@
   <link name="r_upper_arm">
     <inertial>
       <origin xyz="0.0875 0 0" rpy="0 0 0"/>
-      <mass value="0.16"/>
-      <inertia ixx="4.608e-05" ixy="0" ixz="-5.71306e-20" iyy="0.000303373" iyz="0" izz="0.000303373"/>
+      <mass value="0.1"/>
+      <inertia ixx="2.88e-05" ixy="0" ixz="-3.57066e-20" iyy="0.000189608" iyz="0" izz="0.000189608"/>
     </inertial>
     <visual>
       <origin xyz="0.0875 0 0" rpy="0 1.5708 0"/>
@@ -207,8 +207,8 @@
   <link name="r_forearm">
     <inertial>
       <origin xyz="0.063 0 0" rpy="0 0 0"/>
-      <mass value="0.12"/>
-      <inertia ixx="2.646e-05" ixy="0" ixz="-3.23142e-20" iyy="0.00017199" iyz="0" izz="0.00017199"/>
+      <mass value="0.075"/>
+      <inertia ixx="1.65375e-05" ixy="0" ixz="-2.01963e-20" iyy="0.000107494" iyz="0" izz="0.000107494"/>
     </inertial>
     <visual>
       <origin xyz="0.063 0 0" rpy="0 1.5708 0"/>
@@ -232,8 +232,8 @@
   <link name="r_wrist">
     <inertial>
       <origin xyz="0 0 0.032" rpy="0 0 0"/>
-      <mass value="0.05"/>
-      <inertia ixx="2.15792e-05" ixy="0" ixz="0" iyy="2.15792e-05" iyz="0" izz="9.025e-06"/>
+      <mass value="0.04"/>
+      <inertia ixx="1.72633e-05" ixy="0" ixz="0" iyy="1.72633e-05" iyz="0" izz="7.22e-06"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.032" rpy="0 0 0"/>
@@ -247,140 +247,140 @@
   </link>
   <link name="r_palm">
     <inertial>
-      <origin xyz="0 0 0.024" rpy="0 0 0"/>
-      <mass value="0.04"/>
-      <inertia ixx="1.2e-05" ixy="0" ixz="0" iyy="4.443e-05" iyz="0" izz="4.107e-05"/>
+      <origin xyz="0 0 0.02" rpy="0 0 0"/>
+      <mass value="0.035"/>
+      <inertia ixx="8.44667e-06" ixy="0" ixz="0" iyy="3.68229e-05" iyz="0" izz="3.59363e-05"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.024" rpy="0 0 0"/>
-      <geometry><box size="0.105 0.036 0.048"/></geometry>
+      <origin xyz="0 0 0.02" rpy="0 0 0"/>
+      <geometry><box size="0.105 0.036 0.04"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.024" rpy="0 0 0"/>
-      <geometry><box size="0.105 0.036 0.048"/></geometry>
+      <origin xyz="0 0 0.02" rpy="0 0 0"/>
+      <geometry><box size="0.105 0.036 0.04"/></geometry>
     </collision>
   </link>
   <link name="r_index1_prox_link">
     <inertial>
-      <origin xyz="0 0 0.0115" rpy="0 0 0"/>
-      <mass value="0.008"/>
-      <inertia ixx="4.37167e-07" ixy="0" ixz="0" iyy="4.37167e-07" iyz="0" izz="1.69e-07"/>
+      <origin xyz="0 0 0.014" rpy="0 0 0"/>
+      <mass value="0.02"/>
+      <inertia ixx="1.51792e-06" ixy="0" ixz="0" iyy="1.51792e-06" iyz="0" izz="4.225e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0115" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0065" length="0.023"/></geometry>
+      <origin xyz="0 0 0.014" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0065" length="0.028"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0115" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0065" length="0.023"/></geometry>
+      <origin xyz="0 0 0.014" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0065" length="0.028"/></geometry>
     </collision>
   </link>
   <link name="r_index1_dist_link">
     <inertial>
-      <origin xyz="0 0 0.0095" rpy="0 0 0"/>
-      <mass value="0.006"/>
-      <inertia ixx="2.43875e-07" ixy="0" ixz="0" iyy="2.43875e-07" iyz="0" izz="1.2675e-07"/>
+      <origin xyz="0 0 0.011" rpy="0 0 0"/>
+      <mass value="0.015"/>
+      <inertia ixx="7.63437e-07" ixy="0" ixz="0" iyy="7.63437e-07" iyz="0" izz="3.16875e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0095" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0065" length="0.019"/></geometry>
+      <origin xyz="0 0 0.011" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0065" length="0.022"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0095" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0065" length="0.019"/></geometry>
+      <origin xyz="0 0 0.011" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0065" length="0.022"/></geometry>
     </collision>
     <visual>
-      <origin xyz="0 0 0.019" rpy="0 0 0"/>
+      <origin xyz="0 0 0.022" rpy="0 0 0"/>
       <geometry><sphere radius="0.0065"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.019" rpy="0 0 0"/>
+      <origin xyz="0 0 0.022" rpy="0 0 0"/>
       <geometry><sphere radius="0.0065"/></geometry>
     </collision>
   </link>
   <link name="r_index2_prox_link">
     <inertial>
-      <origin xyz="0 0 0.0115" rpy="0 0 0"/>
-      <mass value="0.008"/>
-      <inertia ixx="4.37167e-07" ixy="0" ixz="0" iyy="4.37167e-07" iyz="0" izz="1.69e-07"/>
+      <origin xyz="0 0 0.014" rpy="0 0 0"/>
+      <mass value="0.02"/>
+      <inertia ixx="1.51792e-06" ixy="0" ixz="0" iyy="1.51792e-06" iyz="0" izz="4.225e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0115" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0065" length="0.023"/></geometry>
+      <origin xyz="0 0 0.014" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0065" length="0.028"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0115" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0065" length="0.023"/></geometry>
+      <origin xyz="0 0 0.014" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0065" length="0.028"/></geometry>
     </collision>
   </link>
   <link name="r_index2_dist_link">
     <inertial>
-      <origin xyz="0 0 0.0095" rpy="0 0 0"/>
-      <mass value="0.006"/>
-      <inertia ixx="2.43875e-07" ixy="0" ixz="0" iyy="2.43875e-07" iyz="0" izz="1.2675e-07"/>
+      <origin xyz="0 0 0.011" rpy="0 0 0"/>
+      <mass value="0.015"/>
+      <inertia ixx="7.63437e-07" ixy="0" ixz="0" iyy="7.63437e-07" iyz="0" izz="3.16875e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0095" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0065" length="0.019"/></geometry>
+      <origin xyz="0 0 0.011" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0065" length="0.022"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0095" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0065" length="0.019"/></geometry>
+      <origin xyz="0 0 0.011" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0065" length="0.022"/></geometry>
     </collision>
     <visual>
-      <origin xyz="0 0 0.019" rpy="0 0 0"/>
+      <origin xyz="0 0 0.022" rpy="0 0 0"/>
       <geometry><sphere radius="0.0065"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.019" rpy="0 0 0"/>
+      <origin xyz="0 0 0.022" rpy="0 0 0"/>
       <geometry><sphere radius="0.0065"/></geometry>
     </collision>
   </link>
   <link name="r_thumb_prox_link">
     <inertial>
-      <origin xyz="0 0 0.0115" rpy="0 0 0"/>
-      <mass value="0.008"/>
-      <inertia ixx="4.65167e-07" ixy="0" ixz="0" iyy="4.65167e-07" iyz="0" izz="2.25e-07"/>
+      <origin xyz="0 0 0.014" rpy="0 0 0"/>
+      <mass value="0.02"/>
+      <inertia ixx="1.58792e-06" ixy="0" ixz="0" iyy="1.58792e-06" iyz="0" izz="5.625e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0115" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0075" length="0.023"/></geometry>
+      <origin xyz="0 0 0.014" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0075" length="0.028"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0115" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0075" length="0.023"/></geometry>
+      <origin xyz="0 0 0.014" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0075" length="0.028"/></geometry>
     </collision>
   </link>
   <link name="r_thumb_dist_link">
     <inertial>
-      <origin xyz="0 0 0.0095" rpy="0 0 0"/>
-      <mass value="0.006"/>
-      <inertia ixx="2.64875e-07" ixy="0" ixz="0" iyy="2.64875e-07" iyz="0" izz="1.6875e-07"/>
+      <origin xyz="0 0 0.011" rpy="0 0 0"/>
+      <mass value="0.015"/>
+      <inertia ixx="8.15937e-07" ixy="0" ixz="0" iyy="8.15937e-07" iyz="0" izz="4.21875e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0095" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0075" length="0.019"/></geometry>
+      <origin xyz="0 0 0.011" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0075" length="0.022"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0095" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0075" length="0.019"/></geometry>
+      <origin xyz="0 0 0.011" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0075" length="0.022"/></geometry>
     </collision>
     <visual>
-      <origin xyz="0 0 0.019" rpy="0 0 0"/>
+      <origin xyz="0 0 0.022" rpy="0 0 0"/>
       <geometry><sphere radius="0.0075"/></geometry>
       <material name="skin"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.019" rpy="0 0 0"/>
+      <origin xyz="0 0 0.022" rpy="0 0 0"/>
       <geometry><sphere radius="0.0075"/></geometry>
     </collision>
   </link>
@@ -524,7 +524,7 @@
   <joint name="r_index1_prox" type="revolute">
     <parent link="r_palm"/>
     <child link="r_index1_prox_link"/>
-    <origin xyz="0.046 0.012 0.048" rpy="0 0 0"/>
+    <origin xyz="0.046 0.016 0.04" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
@@ -532,7 +532,7 @@
   <joint name="r_index1_dist" type="revolute">
     <parent link="r_index1_prox_link"/>
     <child link="r_index1_dist_link"/>
-    <origin xyz="0 0 0.023" rpy="0 0 0"/>
+    <origin xyz="0 0 0.028" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
@@ -540,7 +540,7 @@
   <joint name="r_index2_prox" type="revolute">
     <parent link="r_palm"/>
     <child link="r_index2_prox_link"/>
-    <origin xyz="0.046 -0.012 0.048" rpy="0 0 0"/>
+    <origin xyz="0.046 -0.016 0.04" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
@@ -548,7 +548,7 @@
   <joint name="r_index2_dist" type="revolute">
     <parent link="r_index2_prox_link"/>
     <child link="r_index2_dist_link"/>
-    <origin xyz="0 0 0.023" rpy="0 0 0"/>
+    <origin xyz="0 0 0.028" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
@@ -556,7 +556,7 @@
   <joint name="r_thumb_prox" type="revolute">
     <parent link="r_palm"/>
     <child link="r_thumb_prox_link"/>
-    <origin xyz="-0.046 0 0.048" rpy="0 0 0"/>
+    <origin xyz="-0.046 0 0.04" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
@@ -564,7 +564,7 @@
   <joint name="r_thumb_dist" type="revolute">
     <parent link="r_thumb_prox_link"/>
     <child link="r_thumb_dist_link"/>
-    <origin xyz="0 0 0.023" rpy="0 0 0"/>
+    <origin xyz="0 0 0.028" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
@@ -572,7 +572,7 @@
   <joint name="r_grasp_point_joint" type="fixed">
     <parent link="r_palm"/>
     <child link="r_grasp_point"/>
-    <origin xyz="0 0 0.0687" rpy="0 0 0"/>
+    <origin xyz="0 0 0.0652" rpy="0 0 0"/>
   </joint>
   <joint name="l_shoulder_fixed" type="fixed">
     <parent link="torso"/>

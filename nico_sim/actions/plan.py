@@ -29,7 +29,7 @@ DURATION_JITTER = 0.10  # uniform +-10 %
 LINE_STEP = 0.01  # m between inverse-kinematics solutions on a line
 HAND_FORWARD = (1.0, 0.0, 0.0)  # fingers point away from the robot
 HAND_DOWN = (0.0, 0.0, -1.0)  # palm vertical, index fingers on the outside
-GRASP_HEIGHT = (0.024, 0.032)  # grasp point height above the table, clipped to this range
+GRASP_HEIGHT = (0.027, 0.033)  # grasp point height above the table, clipped to this range
 FIST_CLEARANCE = 0.004  # grasp point behind the object's rear surface for a push
 
 
@@ -122,6 +122,13 @@ class Segment:
     target: np.ndarray | None  # the hand's goal position (None for joint-space home)
     ik_error: float
 
+    def __post_init__(self) -> None:
+        # waypoints are timed by joint-space arc length, so that an uneven step between two
+        # inverse-kinematics solutions cannot make a velocity spike
+        steps = np.abs(np.diff(self.waypoints, axis=0)).max(axis=1) if len(self.waypoints) > 1 else np.zeros(0)
+        total = float(steps.sum())
+        self.arc = np.concatenate([[0.0], np.cumsum(steps) / total]) if total > 0 else np.linspace(0, 1, len(self.waypoints))
+
 
 def min_jerk(tau: np.ndarray | float):
     """Minimum-jerk position and velocity profile on [0, 1]."""
@@ -149,11 +156,11 @@ class Trajectory:
         if s.t_move <= s.t0 or len(W) == 1:
             return W[-1].copy(), np.zeros(6)
         p, v = min_jerk((t - s.t0) / (s.t_move - s.t0))
-        x = p * (len(W) - 1)
-        k = min(int(x), len(W) - 2)
-        frac = x - k
+        k = int(np.clip(np.searchsorted(s.arc, p, side="right") - 1, 0, len(W) - 2))
+        span = s.arc[k + 1] - s.arc[k]
+        frac = (p - s.arc[k]) / span if span > 0 else 1.0
         q = W[k] + frac * (W[k + 1] - W[k])
-        dq_ds = (W[k + 1] - W[k]) * (len(W) - 1)
+        dq_ds = (W[k + 1] - W[k]) / span if span > 0 else np.zeros(6)
         return q, dq_ds * v / (s.t_move - s.t0)
 
 
@@ -215,8 +222,8 @@ def plan(action: str, obj: ObjectFrame, home_q: np.ndarray, seed: int) -> Trajec
                 W = np.vstack([q_prev, q_end])
             else:  # a straight line of the hand, solved every centimetre
                 W, err = _line_ik(kin, kin.fk(q_prev)[:3, 3], q_prev, target, floor_z=obj.table_z)
-        # speed limit: a min-jerk move peaks at 1.875 x its mean speed
-        path_len = np.abs(np.diff(W, axis=0)).sum(axis=0).max() if len(W) > 1 else 0.0
+        # speed limit: a min-jerk move peaks at 1.875 x its mean speed (along the arc length)
+        path_len = np.abs(np.diff(W, axis=0)).max(axis=1).sum() if len(W) > 1 else 0.0
         duration = max(duration, 1.875 * path_len / ARM_SPEED_LIMIT)
         segments.append(Segment(kp.phase, t, t + duration, t + duration + wait, W, kp.hand, target, err))
         t += duration + wait

@@ -31,7 +31,7 @@ EMIL_OBJECT_NAMES: tuple[str, ...] = (
 )
 """The real EMIL recording's list of 32 objects (the simulation builds 30 of them)."""
 BANANA_ARC = 0.9  # radians a banana bends over its length
-GRASP_PALM_CLEARANCE = 0.018  # m: how far behind the hand's grasp point an object's rear may reach
+GRASP_PALM_CLEARANCE = 0.024  # m: how far behind the hand's grasp point an object's rear may reach
 
 
 class UnknownObjectError(ValueError):

@@ -1,0 +1,98 @@
+"""One complete EMIL-like recording in memory: motors, touch, both eyes, teacher view, audio.
+
+``record_sample(object_name, action, seed, settings)`` opens the headless world (one per
+process), plays the episode and, at each 30 Hz reading, renders the left and right eye
+(the right one with the object's ground-truth box) and, if asked, the teacher camera;
+every physics step feeds the ears. It returns arrays only: writing files is the collect
+layer's job. The microphones start when the object is put down, ``audio_lead_s`` before
+the first camera frame, as EMIL's recorder started audio before vision.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .cameras import Box, CameraSettings, EyeCameras, TeacherCamera
+from .episode import EpisodeRecord, run_episode
+from .hearing import Ears
+from .objects.builder import BuiltObject
+from .world import World
+
+
+@dataclass(frozen=True)
+class RecordingSettings:
+    """What to record and how."""
+
+    camera: CameraSettings = field(default_factory=CameraSettings)
+    teacher: bool = True  # render the caregiver's view too
+    audio: bool = True
+
+
+@dataclass
+class Recording:
+    """Everything one sample recorded, in memory."""
+
+    episode: EpisodeRecord
+    left: np.ndarray  # [N, H, W, 3] uint8 RGB
+    right: np.ndarray
+    teacher: np.ndarray | None
+    boxes: list[Box]  # right eye, one per frame
+    audio: np.ndarray | None  # float32 [n, 2], 48 kHz
+    audio_lead_s: float
+    camera_record: dict
+    table_crops: dict[str, tuple[int, int, int, int]]
+    seconds: dict[str, float]  # wall time by stage: physics, render, audio
+
+
+def record_sample(object_name: str, action: str, seed: int, settings: RecordingSettings | None = None) -> Recording:
+    """Record ``action`` on ``object_name`` with the given trial seed."""
+    settings = settings or RecordingSettings()
+    t_start = time.perf_counter()
+    with World(seed=0, renderer=settings.camera.renderer) as world:
+        eyes = EyeCameras(world.bc, world.robot, settings.camera, world.marked_spot)
+        teacher = TeacherCamera(world.bc, settings.camera) if settings.teacher else None
+        left, right, teach, boxes = [], [], [], []
+        state: dict = {}
+        render_s = [0.0]
+        audio_s = [0.0]
+
+        def on_object(obj: BuiltObject) -> None:
+            state["obj"] = obj
+            if settings.audio:
+                state["ears"] = Ears(world, obj, seed)
+
+        def on_step(torque, speed) -> None:
+            if "ears" in state:
+                t = time.perf_counter()
+                state["ears"].step(torque, speed)
+                audio_s[0] += time.perf_counter() - t
+
+        def on_frame(_k: int) -> None:
+            t = time.perf_counter()
+            lf = eyes.render("left")
+            rf = eyes.render("right")
+            left.append(lf.rgb)
+            right.append(rf.rgb)
+            boxes.append(eyes.object_box(rf, state["obj"].body))
+            if teacher is not None:
+                teach.append(teacher.render().rgb)
+            render_s[0] += time.perf_counter() - t
+
+        episode = run_episode(world, object_name, action, seed, on_object=on_object, on_step=on_step,
+                              on_frame=on_frame)
+        crops = {eye: settings.camera.table_crop(eye) if settings.camera.table_crops else eyes.settings.table_crop(eye)
+                 for eye in ("left", "right")}
+        camera_record = eyes.record()
+    audio = None
+    if "ears" in state:
+        t = time.perf_counter()
+        audio = state["ears"].render()
+        audio_s[0] += time.perf_counter() - t
+    total = time.perf_counter() - t_start
+    seconds = {"render": render_s[0], "audio": audio_s[0], "physics": total - render_s[0] - audio_s[0]}
+    return Recording(
+        episode, np.stack(left), np.stack(right), np.stack(teach) if teach else None, boxes, audio,
+        episode.lead_s, camera_record, crops, seconds,
+    )
