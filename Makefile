@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: collect collect-small train train-quick test test-heavy bench clean
+.PHONY: collect collect-small train train-quick figures test test-heavy bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,7 +15,21 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 collect: $(STAMP)
-	$(PY) -m collect demo
+	$(PY) -m collect run --out corpus
+
+collect-small: $(STAMP)
+	$(PY) -m collect run --out corpus-small --preset small
+	$(PY) -m collect verify corpus-small
+	$(PY) -m collect info corpus-small
+
+train: $(STAMP)
+	$(PY) -m model train --corpus corpus --model amtrnn --modalities au,sm,vi --splits 10 --out runs/amtrnn
+	$(PY) -m model figures runs/amtrnn
+
+train-quick: $(STAMP)
+	$(PY) -m model synth --out corpus-quick --samples 40 --max-len 120
+	$(PY) -m model train --corpus corpus-quick --splits 2 --epochs 30 --out runs/quick --no-progress
+	$(PY) -m model figures runs/quick
 
 test: $(STAMP)
 	@$(PY) -m pytest -q; rc=$$?; \
@@ -26,6 +40,10 @@ test-heavy: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/bench_physics.py
+	$(PY) bench/bench_render.py
+	$(PY) bench/bench_audio.py
+	$(PY) bench/bench_model.py
+	$(PY) bench/bench_collect.py --samples 1
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -1,50 +1,153 @@
-"""Command line of the corpus collector (``python -m collect``, ``nico-collect``)."""
+"""Command line of the corpus collector (``python -m collect``, ``nico-collect``).
+
+    run     record a corpus (EMIL v1 size by default: 30 objects x 4 actions x 2 trials)
+    verify  check a corpus against EMIL's integrity rules and ours; exit 1 listing failures
+    info    what a corpus holds and how it was made
+
+Bad input gets one line on stderr and exit code 2 before any work starts.
+"""
 from __future__ import annotations
 
 import argparse
 import sys
-import time
+import warnings
+from pathlib import Path
 
-import numpy as np
+PRESETS = {
+    # a few samples at low resolution for CI and smoke tests (about 1-2 minutes on 2 cores)
+    "small": {"objects": "big_yellow die,blue_plush ball", "actions": "push,lift", "trials": 1,
+              "resolution": "96x72", "vgg_size": 32},
+}
 
 
-def _demo(args: argparse.Namespace) -> int:
-    """A short scripted episode in the headless scene: reach over the marked spot and back."""
-    from nico_sim.kinematics import ARM_JOINTS, arm_kinematics
-    from nico_sim.motors import EMIL_MOTORS
-    from nico_sim.world import World
+def _error(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
 
-    t0 = time.perf_counter()
-    with World(seed=args.seed) as world:
-        robot = world.robot
-        above = world.marked_spot + np.array([0.0, 0.0, 0.10])
-        res = arm_kinematics().ik(above, forward=(1, 0, 0), down=(0, 0, -1))
-        home = robot.home_pose(world.marked_spot)
-        readings = []
-        for goal in (dict(zip(ARM_JOINTS, res.q)), {m: home[m] for m in ARM_JOINTS}):
-            robot.command_many(goal, speed=1.0)
-            for _ in range(60):  # 2 s at 30 Hz, 8 physics steps per reading
-                world.step(8)
-                readings.append(robot.read()[0])
-        tool = robot.link_pose("r_grasp_point")[0]
-    pos = np.degrees(np.array(readings))
-    print("DEMO ONLY: the corpus collector is not built yet; no corpus was written.")
-    print(f"ran one scripted reach episode: {len(readings)} motor readings at 30 Hz "
-          f"({world.time:.1f} s simulated, {time.perf_counter() - t0:.2f} s wall, headless PyBullet DIRECT)")
-    for i, m in enumerate(EMIL_MOTORS):
-        print(f"  {m:18s} range {pos[:, i].min():7.1f} .. {pos[:, i].max():7.1f} deg")
-    print(f"hand back at {np.round(tool, 3).tolist()} m (marked spot {np.round(world.marked_spot, 3).tolist()})")
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line and exit code 2, as for every bad input
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from collect.corpus import PlanError, make_plan
+    from collect.runner import run_corpus
+
+    preset = PRESETS.get(args.preset, {}) if args.preset else {}
+    pick = lambda name, default: getattr(args, name) if getattr(args, name) is not None else \
+        preset.get(name, default)  # noqa: E731
+    try:
+        plan = make_plan(
+            args.out, objects=pick("objects", "all"), actions=pick("actions", "all"), trials=pick("trials", 2),
+            seed=args.seed, workers=args.workers, resolution=pick("resolution", "192x144"), renderer=args.renderer,
+            teacher=args.teacher, teacher_camera=args.teacher_camera, features=args.features,
+            vgg_weights=args.vgg_weights, vgg_size=pick("vgg_size", 64), png_frames=args.png_frames,
+            plots=args.plots, packed_sm=args.packed_sm)
+    except PlanError as exc:
+        return _error(str(exc))
+    if args.features and args.vgg_weights == "auto" and plan.vgg_weights == "random":
+        print("warning: ImageNet VGG16 weights are not cached; visual features use random VGG16 weights "
+              "(seed 0); recorded in the manifest", file=sys.stderr)
+    n = len(plan.jobs())
+    print(f"corpus {plan.out}: {n} samples ({len(plan.objects)} objects x {len(plan.actions)} actions x "
+          f"{plan.trials} trials) at {plan.width}x{plan.height} ({plan.renderer}), {plan.workers} workers",
+          file=sys.stderr)
+    try:
+        summary = run_corpus(plan, quiet=args.quiet)
+    except PlanError as exc:
+        return _error(str(exc))
+    except KeyboardInterrupt:
+        print("interrupted: run the same command again to finish the corpus", file=sys.stderr)
+        return 130
+    for line in summary.lines():
+        print(line)
+    return 1 if summary.failures else 0
+
+
+def _verify(args: argparse.Namespace) -> int:
+    from collect.corpus_verify import verify_corpus_dir
+
+    corpus = Path(args.corpus)
+    if not corpus.is_dir():
+        return _error(f"corpus folder {corpus} does not exist")
+    failures, n = verify_corpus_dir(corpus, decode_videos=not args.fast)
+    for f in failures:
+        print(f)
+    by_sample = {f.sample for f in failures if f.sample}
+    if failures:
+        print(f"{len(failures)} failure(s) in {len(by_sample)} of {n} samples"
+              f"{' and the corpus' if any(not f.sample for f in failures) else ''}", file=sys.stderr)
+        return 1
+    print(f"ok: {n} samples pass every rule")
     return 0
 
 
+def _info(args: argparse.Namespace) -> int:
+    import json
+
+    from collect.corpus import PlanError
+    from collect.info import corpus_info, format_info
+
+    try:
+        info = corpus_info(args.corpus)
+    except PlanError as exc:
+        return _error(str(exc))
+    print(json.dumps(info, indent=1) if args.json else format_info(info))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="python -m collect", description=__doc__,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    run = sub.add_parser("run", help="record a corpus (resumable: run the same command again after a kill)")
+    run.add_argument("--out", required=True, help="corpus folder (new, empty, or a corpus to finish or grow)")
+    run.add_argument("--preset", choices=sorted(PRESETS), help="small: 2 objects x push,lift x 1 trial at "
+                     "96x72, VGG input 32 px (explicit options override it)")
+    run.add_argument("--objects", help="'all' (default) or comma-separated catalog names")
+    run.add_argument("--actions", help="'all' (default) or comma-separated: push,pull,lift,scoot")
+    run.add_argument("--trials", type=int, help="trials per (object, action), >= 1 (default 2)")
+    run.add_argument("--seed", type=int, default=0, help="corpus seed (default 0)")
+    run.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    run.add_argument("--resolution", help="eye camera WIDTHxHEIGHT, even (default 192x144)")
+    run.add_argument("--renderer", default="tiny", help="tiny (default) or egl")
+    run.add_argument("--teacher", action=argparse.BooleanOptionalAction, default=True,
+                     help="teacher data: packed/teacher.npz with 12 synonym/noise pairs per sample (default on); "
+                          "--no-teacher also skips the teacher camera unless --teacher-camera is given")
+    run.add_argument("--teacher-camera", action=argparse.BooleanOptionalAction, default=None,
+                     help="render the caregiver's camera into teacher_cam_vision_full.mp4 (default: as --teacher)")
+    run.add_argument("--features", action=argparse.BooleanOptionalAction, default=True,
+                     help="VGG16 fc6 -> PCA 19 visual features 'vi' (default on)")
+    run.add_argument("--vgg-weights", default="auto",
+                     help="auto (imagenet if cached, else random with a warning), imagenet, random, or a state-dict file")
+    run.add_argument("--vgg-size", type=int, help="VGG16 input size in px, >= 32 (default 64: about 18 ms per "
+                     "frame on one CPU core, vs 240 ms at VGG's native 224)")
+    run.add_argument("--packed-sm", default="sm", help="sensorimotor stream of the packed sets: sm (default) or "
+                     "sm_smooth3/5/7/9")
+    run.add_argument("--png-frames", action="store_true", help="also write raw camera1/ camera2/ PNG frames")
+    run.add_argument("--plots", action="store_true", help="write overview figures into <out>/plots/")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=_run)
+    ver = sub.add_parser("verify", help="check every sample and the corpus; exit 1 listing each failure")
+    ver.add_argument("corpus")
+    ver.add_argument("--fast", action="store_true", help="count video frames from the container, not by decoding")
+    ver.set_defaults(func=_verify)
+    info = sub.add_parser("info", help="what a corpus holds")
+    info.add_argument("corpus")
+    info.add_argument("--json", action="store_true", help="machine-readable output")
+    info.set_defaults(func=_info)
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m collect", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="run one short scripted episode (no corpus is written)")
-    demo.add_argument("--seed", type=int, default=0)
-    demo.set_defaults(func=_demo)
-    args = parser.parse_args(argv)
-    return args.func(args)
+    args = build_parser().parse_args(argv)
+    warnings.filterwarnings("ignore", message=".*ImageNet VGG16 weights not cached.*")
+    try:
+        return args.func(args)
+    except BrokenPipeError:  # output piped into `head` and the like
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

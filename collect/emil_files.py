@@ -614,13 +614,18 @@ _TMP_DIR_RE = re.compile(r"^\.tmp-(\d+)-(\d+)$")  # .tmp-<sample_number>-<pid>
 
 
 def _pid_alive(pid: int) -> bool:
+    """Whether a process runs (a zombie, killed but not yet reaped, does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True
+    return stat.rsplit(")", 1)[-1].split()[0] != "Z"
 
 
 def stale_tmp_dirs(corpus: Path | str) -> list[Path]:

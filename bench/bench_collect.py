@@ -1,0 +1,117 @@
+"""Benchmark of the corpus command, per sample at the default settings (prints figures, no
+assertions).
+
+For each sample: seconds in physics (+IK, episode), rendering (both eyes + teacher),
+audio synthesis (from record_sample), MFCC and sensorimotor preprocessing, VGG16 fc6
+(at --vgg-size), and writing the sample folder; the ratio of the whole except VGG to a
+render-only loop of the same frames (both eyes, plus teacher, in a fresh World without
+physics) measured in the same run; peak memory of this process (one worker does the
+same work). Then a projection of the default `make collect` (240 samples) on --cores.
+
+    .venv/bin/python bench/bench_collect.py [--samples 1] [--resolution 192x144] [--vgg-size 64] [--cores 2]
+"""
+from __future__ import annotations
+
+import argparse
+import resource
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from collect import emil_files as ef
+from collect.corpus import make_plan
+from collect.preprocess import mfcc_frames, sensorimotor_stream, smoothed_streams
+from collect.sample_writer import synced_rows, write_recording
+from collect.vision_features import fc6_features, load_fc6_model
+from nico_sim.cameras import CameraSettings, EyeCameras, TeacherCamera
+from nico_sim.recording import RecordingSettings, record_sample
+from nico_sim.world import World
+
+CASES = [("big_yellow die", "push"), ("blue_plush ball", "lift"), ("red car", "scoot"), ("yellow duck", "pull")]
+
+
+def render_only(settings: CameraSettings, n_frames: int, teacher: bool) -> float:
+    """Seconds to render n_frames of both eyes (+ teacher) in a fresh World, no physics."""
+    with World(seed=0, renderer=settings.renderer) as world:
+        eyes = EyeCameras(world.bc, world.robot, settings, world.marked_spot)
+        cam = TeacherCamera(world.bc, settings) if teacher else None
+        t = time.perf_counter()
+        for _ in range(n_frames):
+            eyes.render("left")
+            eyes.render("right")
+            if cam is not None:
+                cam.render()
+        return time.perf_counter() - t
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--samples", type=int, default=1)
+    ap.add_argument("--resolution", default="192x144")
+    ap.add_argument("--vgg-size", type=int, default=64)
+    ap.add_argument("--cores", type=int, default=2)
+    ap.add_argument("--corpus-samples", type=int, default=240)
+    args = ap.parse_args()
+    torch.set_num_threads(1)  # as in a worker
+    tmp = Path(tempfile.mkdtemp(prefix="bench-collect-"))
+    try:
+        plan = make_plan(tmp / "corpus", objects=",".join(sorted({o for o, _ in CASES})), resolution=args.resolution,
+                         vgg_weights="random", vgg_size=args.vgg_size, workers=1)
+        settings = plan.settings_record()
+        jobs = {(j.object_name, j.action): j for j in plan.jobs() if j.trial == 1}
+        cam = CameraSettings(width=plan.width, height=plan.height, renderer=plan.renderer)
+        model = load_fc6_model("random", seed=0)[0]
+        # warm up librosa and torch so the first sample's figures carry no import/JIT cost
+        mfcc_frames(np.zeros((48000, 2), np.float32), ef.WAV_SAMPLE_RATE, 10, 0.1)
+        fc6_features(model, np.zeros((2, 48, 64, 3), np.uint8), args.vgg_size)
+        rows = []
+        for obj, action in CASES[:args.samples]:
+            job = jobs[(obj, action)]
+            rec = record_sample(obj, action, job.seed, RecordingSettings(camera=cam, teacher=True, audio=True))
+            n = rec.episode.n_frames
+            data = synced_rows(rec, 0.5)
+            t = time.perf_counter()
+            mfcc_frames(rec.audio, ef.WAV_SAMPLE_RATE, n, rec.audio_lead_s)
+            t_mfcc = time.perf_counter() - t
+            t = time.perf_counter()
+            smoothed_streams(sensorimotor_stream(data))
+            t_sm = time.perf_counter() - t
+            t = time.perf_counter()
+            fc6_features(model, rec.right, args.vgg_size)
+            t_vgg = time.perf_counter() - t
+            t = time.perf_counter()
+            write_recording(plan.out, job, rec, settings, fc6_model=None)  # files + features.npz (MFCC, sm again)
+            t_write = max(0.0, time.perf_counter() - t - t_mfcc - t_sm)  # the files alone
+            t_floor = render_only(cam, n, teacher=True)
+            s = rec.seconds
+            whole = s["physics"] + s["render"] + s["audio"] + t_mfcc + t_sm + t_write
+            rows.append(dict(sample=f"{action} {obj}", frames=n, physics=s["physics"], render=s["render"],
+                             audio=s["audio"], mfcc=t_mfcc, sm=t_sm, vgg=t_vgg, write=t_write, whole=whole,
+                             floor=t_floor))
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    cols = ("frames", "physics", "render", "audio", "mfcc", "sm", "vgg", "write", "whole", "floor")
+    print(f"per sample at {args.resolution} (tiny renderer, teacher camera on), VGG input {args.vgg_size} px, "
+          f"1 torch thread; seconds (whole = all but VGG; floor = render-only loop of the same frames)")
+    print(f"{'sample':28s} " + " ".join(f"{c:>8s}" for c in cols) + "   ratio")
+    for r in rows:
+        print(f"{r['sample']:28s} " + " ".join(f"{r[c]:8.2f}" if c != "frames" else f"{r[c]:8d}" for c in cols)
+              + f"   {r['whole'] / r['floor']:5.2f}x")
+    mean = {c: float(np.mean([r[c] for r in rows])) for c in cols}
+    per_frame_vgg = sum(r["vgg"] for r in rows) / sum(r["frames"] for r in rows)
+    print(f"VGG16 fc6 at {args.vgg_size} px: {1000 * per_frame_vgg:.1f} ms per frame")
+    print(f"peak memory of this process (= one worker): {peak:.0f} MB")
+    per_sample = mean["whole"] + mean["vgg"]
+    total = args.corpus_samples * per_sample / args.cores
+    print(f"projection: {args.corpus_samples} samples x {per_sample:.1f} s (mean of {len(rows)}) / {args.cores} cores "
+          f"= {total / 60:.0f} min for `make collect` (plus the corpus-level steps: fc6 covariance over ~150k frames and packing 2880 pairs, a few minutes; "
+          f"assumes the sampled episodes' lengths are typical)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,302 @@
+"""The corpus plan: which samples a corpus holds, how they are numbered and seeded, the
+settings they are recorded with, and the checks on bad input made before any work starts.
+
+Numbering: a sample's number depends only on (object, action, trial), never on the
+order in which samples finish: with the full catalog's object index o (0..29, catalog
+order), the action index a (push, pull, lift, scoot) and the trial t (1-based),
+``number = (t - 1) * 120 + o * 4 + a``. A corpus restricted to some objects or actions, or
+grown by more trials later, keeps the numbers of the samples it shares with another.
+
+Seeds: a sample's episode seed is ``derive_seed(corpus_seed, object, action, trial)`` cut
+to 32 bits; the teacher data of sample ``<action>/<number>`` derives its seeds from the
+corpus seed and that id (see ``packing``).
+
+Settings that change what a sample holds (seed, resolution, renderer, teacher camera,
+png frames, feature settings) are stored in ``<corpus>/.collect/settings.json`` when a run
+starts; a later run into the same folder must use the same ones (it may choose more or
+other objects, actions and trials: the corpus then grows).
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from collect import emil_files as ef
+from collect.preprocess import derive_seed
+
+STATE_DIR = ".collect"
+SETTINGS_FILE = "settings.json"
+CORPUS_MANIFEST = "manifest.json"
+DEFAULT_TRIALS = 2
+DEFAULT_SEED = 0
+DEFAULT_RESOLUTION = (192, 144)
+DEFAULT_VGG_SIZE = 64
+TEACHER_PAIRS = 12
+PACKED_SM_KEYS = ("sm", "sm_smooth3", "sm_smooth5", "sm_smooth7", "sm_smooth9")
+# Settings that must agree between runs into one corpus folder.
+SAMPLE_SETTINGS = ("seed", "width", "height", "renderer", "teacher_camera", "png_frames",
+                   "features", "vgg_weights", "vgg_size", "packed_sm", "teacher_data")
+
+
+class PlanError(ValueError):
+    """Bad input for a corpus run; the message is one line naming the value and what is allowed."""
+
+
+@dataclass(frozen=True)
+class SampleJob:
+    """One sample to record: its address, trial and episode seed."""
+
+    sample_number: int
+    object_name: str
+    action: str
+    trial: int
+    seed: int
+
+    @property
+    def sample_id(self) -> str:
+        return f"{self.action}/{self.sample_number}"
+
+
+@dataclass(frozen=True)
+class CorpusPlan:
+    """Everything a corpus run needs to know (see ``python -m collect run --help``)."""
+
+    out: Path
+    objects: tuple[str, ...]
+    actions: tuple[str, ...]
+    trials: int = DEFAULT_TRIALS
+    seed: int = DEFAULT_SEED
+    workers: int = 1
+    width: int = DEFAULT_RESOLUTION[0]
+    height: int = DEFAULT_RESOLUTION[1]
+    renderer: str = "tiny"
+    teacher_data: bool = True
+    teacher_camera: bool = True
+    features: bool = True
+    vgg_weights: str = "auto"
+    vgg_size: int = DEFAULT_VGG_SIZE
+    png_frames: bool = False
+    plots: bool = False
+    packed_sm: str = "sm"
+    vocabulary: tuple[str, ...] = field(default=(), compare=False)
+
+    def jobs(self) -> list[SampleJob]:
+        """The samples of the plan, ordered by sample number."""
+        from nico_sim.objects import object_names
+
+        all_objects = object_names()
+        all_actions = _all_actions()
+        out = []
+        for trial in range(1, self.trials + 1):
+            for obj in self.objects:
+                for action in self.actions:
+                    out.append(SampleJob(sample_number(obj, action, trial, all_objects, all_actions),
+                                         obj, action, trial, sample_seed(self.seed, obj, action, trial)))
+        return sorted(out, key=lambda j: j.sample_number)
+
+    def settings_record(self) -> dict:
+        """The settings stored in the corpus (and compared when a run resumes)."""
+        doc = {k: v for k, v in asdict(self).items() if k not in ("out", "workers", "plots", "vocabulary")}
+        doc["objects"] = list(self.objects)
+        doc["actions"] = list(self.actions)
+        return doc
+
+
+def _all_actions() -> tuple[str, ...]:
+    from nico_sim.actions import ACTIONS
+
+    return tuple(ACTIONS)
+
+
+def sample_number(object_name: str, action: str, trial: int, all_objects: tuple[str, ...],
+                  all_actions: tuple[str, ...]) -> int:
+    """The sample number of (object, action, trial) in the full catalog's grid."""
+    if trial < 1:
+        raise PlanError(f"trial {trial}: trials are numbered from 1")
+    per_trial = len(all_objects) * len(all_actions)
+    return (trial - 1) * per_trial + all_objects.index(object_name) * len(all_actions) + \
+        all_actions.index(action)
+
+
+def sample_seed(corpus_seed: int, object_name: str, action: str, trial: int) -> int:
+    """The episode seed of one sample (32 bits)."""
+    return derive_seed(int(corpus_seed), "episode", object_name, action, int(trial)) % (1 << 32)
+
+
+# --------------------------------------------------------------------------------------
+# Parsing and validation of user input
+# --------------------------------------------------------------------------------------
+
+def parse_objects(text: str) -> tuple[str, ...]:
+    """'all' or comma-separated catalog names -> names in catalog order."""
+    from nico_sim.objects import object_names
+
+    names = object_names()
+    if text.strip() == "all":
+        return tuple(names)
+    asked = [t.strip() for t in text.split(",") if t.strip()]
+    if not asked:
+        raise PlanError(f"--objects {text!r}: give 'all' or comma-separated names of: {', '.join(names)}")
+    unknown = [a for a in asked if a not in names]
+    if unknown:
+        raise PlanError(f"unknown object {unknown[0]!r}: allowed are 'all' or {', '.join(names)}")
+    return tuple(n for n in names if n in asked)
+
+
+def parse_actions(text: str) -> tuple[str, ...]:
+    """Comma-separated actions (or 'all') -> actions in canonical order."""
+    actions = _all_actions()
+    if text.strip() == "all":
+        return actions
+    asked = [t.strip() for t in text.split(",") if t.strip()]
+    unknown = [a for a in asked if a not in actions]
+    if unknown or not asked:
+        bad = unknown[0] if unknown else text
+        raise PlanError(f"unknown action {bad!r}: allowed are 'all' or {', '.join(actions)}")
+    return tuple(a for a in actions if a in asked)
+
+
+_RES_RE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    """'WxH' -> (W, H), both even integers in [16, 2048]."""
+    from nico_sim.cameras import MAX_SIZE
+
+    m = _RES_RE.match(text)
+    if not m:
+        raise PlanError(f"--resolution {text!r}: expected WIDTHxHEIGHT, e.g. 192x144")
+    w, h = int(m.group(1)), int(m.group(2))
+    for name, v in (("width", w), ("height", h)):
+        if not 16 <= v <= MAX_SIZE or v % 2:
+            raise PlanError(f"--resolution {text!r}: {name} {v} must be an even integer in [16, {MAX_SIZE}]")
+    return w, h
+
+
+def is_corpus(path: Path) -> bool:
+    """Whether a folder holds a corpus written by this tool (or EMIL's db)."""
+    return (path / STATE_DIR / SETTINGS_FILE).is_file() or ef.db_path(path).is_file()
+
+
+def check_output_dir(out: Path) -> None:
+    """The output folder must be new, empty or a corpus, and writable (a probe file is
+    written and removed)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise PlanError(f"--out {out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not is_corpus(out):
+        raise PlanError(f"--out {out}: folder holds files but no corpus (no {STATE_DIR}/{SETTINGS_FILE} "
+                        f"or {ef.DB_FILE}); choose a new or empty folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise PlanError(f"--out {out}: not writable ({exc.strerror or exc})") from None
+
+
+def check_vgg_weights(weights: str) -> None:
+    """'auto', 'random', 'imagenet' (must be cached: nothing is downloaded) or an existing file."""
+    if weights in ("auto", "random"):
+        return
+    if weights == "imagenet":
+        from collect.vision_features import imagenet_cache_path
+
+        if not imagenet_cache_path().is_file():
+            raise PlanError(f"--vgg-weights imagenet: not cached at {imagenet_cache_path()} (nothing is "
+                            f"downloaded); use auto, random or a state-dict file")
+        return
+    if not Path(weights).is_file():
+        raise PlanError(f"--vgg-weights {weights!r}: no such file; allowed are auto, imagenet, random "
+                        f"or an existing VGG16 state-dict file")
+
+
+def resolve_vgg_weights(weights: str) -> str:
+    """'auto' -> 'imagenet' when cached, else 'random' (the CLI warns); others unchanged."""
+    if weights != "auto":
+        return weights
+    from collect.vision_features import imagenet_cache_path
+
+    return "imagenet" if imagenet_cache_path().is_file() else "random"
+
+
+def read_settings(out: Path) -> dict | None:
+    path = Path(out) / STATE_DIR / SETTINGS_FILE
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text("utf-8"))
+    except (OSError, ValueError) as exc:
+        raise PlanError(f"{path}: unreadable corpus settings ({exc}); choose a new folder") from None
+
+
+def check_resume(plan: CorpusPlan) -> None:
+    """A run into an existing corpus must use the settings it was made with."""
+    old = read_settings(plan.out)
+    if old is None:
+        return
+    new = plan.settings_record()
+    for key in SAMPLE_SETTINGS:
+        if key in old and old[key] != new[key]:
+            raise PlanError(f"--out {plan.out}: corpus was made with {key}={old[key]!r}, this run asks "
+                            f"for {new[key]!r}; use the same settings or a new folder")
+
+
+def write_settings(plan: CorpusPlan) -> None:
+    """Store the plan's settings (the union of objects/actions/trials with earlier runs')."""
+    doc = plan.settings_record()
+    old = read_settings(plan.out) or {}
+    doc["objects"] = sorted(set(old.get("objects", [])) | set(doc["objects"]))
+    doc["actions"] = sorted(set(old.get("actions", [])) | set(doc["actions"]))
+    doc["trials"] = max(int(old.get("trials", 0)), doc["trials"])
+    state = Path(plan.out) / STATE_DIR
+    state.mkdir(parents=True, exist_ok=True)
+    tmp = state / f"{SETTINGS_FILE}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(doc, indent=1) + "\n", "utf-8")
+    os.replace(tmp, state / SETTINGS_FILE)
+
+
+def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trials: int = DEFAULT_TRIALS,
+              seed: int = DEFAULT_SEED, workers: int | None = None, resolution: str = "192x144",
+              renderer: str = "tiny", teacher: bool = True, teacher_camera: bool | None = None,
+              features: bool = True, vgg_weights: str = "auto", vgg_size: int = DEFAULT_VGG_SIZE,
+              png_frames: bool = False, plots: bool = False, packed_sm: str = "sm") -> CorpusPlan:
+    """Validate every input (catalog vocabulary included) and build the plan; PlanError on
+    the first bad value. Nothing is written except a removed probe file in `out`."""
+    from collect.language import VocabularyError, check_catalog
+    from nico_sim.cameras import RENDERERS
+
+    obj = parse_objects(objects)
+    act = parse_actions(actions)
+    try:
+        vocab = check_catalog(obj, act)
+    except (VocabularyError, ValueError) as exc:
+        raise PlanError(str(exc).splitlines()[0]) from None
+    if isinstance(trials, bool) or int(trials) < 1:
+        raise PlanError(f"--trials {trials}: must be an integer >= 1")
+    n_workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if n_workers < 1:
+        raise PlanError(f"--workers {workers}: must be an integer >= 1")
+    width, height = parse_resolution(resolution)
+    if renderer not in RENDERERS:
+        raise PlanError(f"--renderer {renderer!r}: allowed are {', '.join(RENDERERS)}")
+    if vgg_size < 32:
+        raise PlanError(f"--vgg-size {vgg_size}: must be an integer >= 32 (VGG16's five poolings)")
+    if packed_sm not in PACKED_SM_KEYS:
+        raise PlanError(f"--packed-sm {packed_sm!r}: allowed are {', '.join(PACKED_SM_KEYS)}")
+    if features:
+        check_vgg_weights(vgg_weights)
+        vgg_weights = resolve_vgg_weights(vgg_weights)
+    plan = CorpusPlan(
+        out=Path(out), objects=obj, actions=act, trials=int(trials), seed=int(seed), workers=n_workers,
+        width=width, height=height, renderer=renderer, teacher_data=bool(teacher),
+        teacher_camera=bool(teacher if teacher_camera is None else teacher_camera), features=bool(features),
+        vgg_weights=vgg_weights if features else "none", vgg_size=int(vgg_size) if features else 0,
+        png_frames=bool(png_frames), plots=bool(plots), packed_sm=packed_sm, vocabulary=tuple(vocab))
+    check_output_dir(plan.out)
+    check_resume(plan)
+    return plan

@@ -1,0 +1,148 @@
+"""Corpus-level steps, run after the samples and redone from scratch on every run (each
+is idempotent, so a run killed during them is simply finished by the next one):
+
+1. the sample database is rebuilt from the complete sample folders, in sample order
+   (so it lists exactly the complete samples and its bytes do not depend on the order in
+   which workers finished);
+2. vision: the fc6 features of every sample (cached by the workers, or recomputed from the
+   right-eye video the same way) feed one PCA to 19 dims over the whole corpus; ``vi`` is
+   written into each features.npz and each sample manifest refreshed; ``vision_pca.npz``;
+3. the packed training sets (``packing``);
+4. ``manifest.json`` at the corpus root: settings, seed, vocabulary, phoneme inventory,
+   software version, the samples, and checksums (each sample's manifest.json, which lists
+   its files, and the corpus files; packed sets by content, since their zip headers carry
+   a write time).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sqlite3
+from contextlib import closing
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from collect import emil_files as ef
+from collect.corpus import CORPUS_MANIFEST, STATE_DIR
+from collect.language import PHONEME_INVENTORY
+from collect.sample_writer import FC6_DIR, cache_fc6, fc6_cache_path, software_version
+
+MANIFEST_FORMAT = 1
+
+
+def rebuild_db(corpus: Path | str) -> int:
+    """Rewrite multimodal_experiment.db from the complete sample folders; returns the rows."""
+    corpus = Path(corpus)
+    rows = []
+    for d in ef.list_sample_dirs(corpus):
+        m = ef.read_manifest(d)
+        rows.append(ef.SampleRow(int(m["sample_number"]), m["object_name"], m["action"], m["timecode"]))
+    rows.sort(key=lambda r: (r.sample_number, r.action))
+    tmp = corpus / f"{ef.TMP_PREFIX}{os.getpid()}-{ef.DB_FILE}"
+    tmp.unlink(missing_ok=True)
+    with closing(sqlite3.connect(tmp)) as conn, conn:
+        conn.execute(
+            "CREATE TABLE sample (sample_number INTEGER NOT NULL, object_name TEXT NOT NULL, "
+            "action TEXT NOT NULL, timecode TEXT NOT NULL, UNIQUE (action, sample_number))")
+        conn.executemany("INSERT INTO sample VALUES (?, ?, ?, ?)",
+                         [(r.sample_number, r.object_name, r.action, r.timecode) for r in rows])
+    os.replace(tmp, ef.db_path(corpus))
+    return len(rows)
+
+
+def vision_step(corpus: Path | str, model_loader: Callable, input_size: int, weights_desc: str,
+                progress: Callable[[str], None] | None = None) -> None:
+    """PCA of the corpus's fc6 features and `vi` in every sample (see the module docstring)."""
+    from collect.vision_features import FC6_DIM, VI_DIM, PCAAccumulator, _write_vi, save_pca, VISION_PCA_FILE
+
+    corpus = Path(corpus)
+    dirs = ef.list_sample_dirs(corpus)
+    model = None
+    acc = PCAAccumulator(FC6_DIM)
+    paths = []
+    for d in dirs:
+        path = fc6_cache_path(corpus, d.parent.name, int(d.name))
+        if not path.is_file():
+            if model is None:
+                model = model_loader()
+            if progress:
+                progress(f"fc6 of {d.parent.name}/{d.name} (not cached)")
+            cache_fc6(corpus, d.parent.name, int(d.name), d, model, input_size)
+        acc.update(np.load(path))
+        paths.append(path)
+    pca = acc.fit(min(VI_DIM, acc.n))
+    for d, path in zip(dirs, paths):
+        vi = pca.transform(np.load(path))
+        arrays = ef.read_features(d)
+        if "vi" in arrays and np.array_equal(arrays["vi"], vi.astype(np.float32)):
+            continue
+        _write_vi(d, vi)
+    save_pca(corpus / VISION_PCA_FILE, pca, weights_desc, input_size)
+
+
+def packed_content_sha256(path: Path) -> str:
+    """sha256 over a packed set's array names, dtypes, shapes and bytes (sorted by name)."""
+    h = hashlib.sha256()
+    with np.load(path, allow_pickle=False) as z:
+        for name in sorted(z.files):
+            a = z[name]
+            h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def corpus_checksums(corpus: Path) -> dict[str, str]:
+    out = {}
+    for d in ef.list_sample_dirs(corpus):
+        rel = d.relative_to(corpus).as_posix()
+        out[f"{rel}/{ef.MANIFEST_FILE}"] = ef.sha256_file(d / ef.MANIFEST_FILE)
+    for name in (ef.DB_FILE, "vision_pca.npz"):
+        if (corpus / name).is_file():
+            out[name] = ef.sha256_file(corpus / name)
+    for p in sorted((corpus / "packed").glob("*.npz")):
+        out[f"packed/{p.name}"] = "content:" + packed_content_sha256(p)
+    return out
+
+
+def write_corpus_manifest(corpus: Path | str, settings: dict, vocabulary: list[str],
+                          vision_weights: str | None, missing: list[str] = ()) -> Path:
+    """Write <corpus>/manifest.json (deterministic: no wall-clock values). `missing`: planned
+    samples that failed in this run (the corpus is then incomplete; a rerun retries them)."""
+    corpus = Path(corpus)
+    samples = []
+    for d in ef.list_sample_dirs(corpus):
+        m = ef.read_manifest(d)
+        samples.append({"id": f"{m['action']}/{m['sample_number']}", "object_name": m["object_name"],
+                        "action": m["action"], "trial": m.get("trial"), "seed": m.get("seed"),
+                        "label": m["label"], "n_frames": m.get("n_frames"),
+                        "success": (m.get("outcome") or {}).get("success")})
+    doc = {
+        "format_version": MANIFEST_FORMAT, "kind": "nico-emil-sim corpus",
+        "software_version": software_version(), "seed": settings["seed"], "settings": settings,
+        "vision_weights": vision_weights, "vocabulary": list(vocabulary),
+        "phoneme_inventory": list(PHONEME_INVENTORY), "n_samples": len(samples),
+        "missing_samples": list(missing), "samples": samples,
+        "files": corpus_checksums(corpus),
+    }
+    path = corpus / CORPUS_MANIFEST
+    tmp = corpus / f"{ef.TMP_PREFIX}{os.getpid()}-{CORPUS_MANIFEST}"
+    tmp.write_text(json.dumps(doc, indent=1) + "\n", "utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+def read_corpus_manifest(corpus: Path | str) -> dict | None:
+    path = Path(corpus) / CORPUS_MANIFEST
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text("utf-8"))
+
+
+def drop_fc6_cache(corpus: Path | str) -> None:
+    """Remove the fc6 cache (about 5 MB per sample at 4096 float16 per frame)."""
+    import shutil
+
+    shutil.rmtree(Path(corpus) / STATE_DIR / FC6_DIR, ignore_errors=True)

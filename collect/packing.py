@@ -1,0 +1,105 @@
+"""The packed training sets of a corpus: ``packed/original.npz`` (one pair per sample) and
+``packed/teacher.npz`` (12 pairs per sample: WordNet-synonym phrases with sigma 0.01
+perception noise), in the format of ``collect.packed`` (PACKED_FORMAT.md).
+
+Streams: ``au`` = features.npz ``mfcc``, ``sm`` = the chosen sensorimotor key (``sm`` by
+default, or one of its smoothed versions), ``vi`` = ``vi`` when the corpus has visual
+features. Pair j of a sample's teacher data is phrase j of
+``language.teacher_variants(words, 12, seed=derive_seed(corpus_seed, 'teacher-words', id))``
+with perception j of ``preprocess.teacher_streams(streams, 12, derive_seed(corpus_seed,
+'teacher-noise', id))``; pair 0 is the original. Rows follow the sample folders' order
+(action, then number), so the sets do not depend on how the corpus was collected.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from collect import emil_files as ef
+from collect.language import phoneme_indices, teacher_variants
+from collect.packed import MAX_WORDS, PackedSet, packed_path, write_packed
+from collect.preprocess import derive_seed, teacher_streams
+
+STREAM_KEYS = {"au": "mfcc", "vi": "vi"}
+
+
+def _sample_rows(sample_dirs: Sequence[Path], sm_key: str, with_vi: bool) -> list[dict]:
+    rows = []
+    for d in sample_dirs:
+        manifest = ef.read_manifest(d)
+        feats = ef.read_features(d)
+        if with_vi and "vi" not in feats:
+            raise ef.EmilFormatError(f"{d}: features.npz has no 'vi' (run the corpus's vision step)")
+        streams = {"au": feats["mfcc"], "sm": feats[sm_key]}
+        if with_vi:
+            streams["vi"] = feats["vi"]
+        obj = manifest.get("object", {})
+        rows.append(dict(
+            streams=streams, words=list(manifest["words"]), length=int(feats["mfcc"].shape[0]),
+            sample_id=f"{manifest['action']}/{manifest['sample_number']}", action=manifest["action"],
+            object_name=manifest["object_name"], object_shape=obj.get("category", ""),
+            object_color=obj.get("color_word", "")))
+    return rows
+
+
+def _teacher_rows(rows: list[dict], corpus_seed: int, n_pairs: int) -> list[dict]:
+    out = []
+    for row in rows:
+        sid = row["sample_id"]
+        phrases = teacher_variants(row["words"], n_pairs, seed=derive_seed(corpus_seed, "teacher-words", sid))
+        percepts = teacher_streams(row["streams"], n_pairs, seed=derive_seed(corpus_seed, "teacher-noise", sid))
+        for words, streams in zip(phrases, percepts):
+            out.append(dict(row, words=list(words), streams=streams))
+    return out
+
+
+def pack_rows(rows: list[dict], vocabulary: Sequence[str]) -> PackedSet:
+    """Pad the rows' streams and phonemes into a PackedSet."""
+    n = len(rows)
+    steps = max(r["length"] for r in rows)
+    seqs = [phoneme_indices(r["words"]) for r in rows]
+    width = max(len(s) for s in seqs)
+    phon = np.full((n, width), -1, dtype=np.int16)
+    words = np.full((n, MAX_WORDS), "", dtype="<U32")
+    for i, (row, seq) in enumerate(zip(rows, seqs)):
+        phon[i, :len(seq)] = seq
+        if len(row["words"]) > MAX_WORDS:
+            raise ValueError(f"label {row['words']} has more than {MAX_WORDS} words")
+        words[i, :len(row["words"])] = row["words"]
+    streams = {}
+    for m in rows[0]["streams"]:
+        dim = rows[0]["streams"][m].shape[1]
+        arr = np.zeros((n, steps, dim), dtype=np.float32)
+        for i, row in enumerate(rows):
+            arr[i, :row["length"]] = row["streams"][m]
+        streams[m] = arr
+    col = lambda key: np.array([r[key] for r in rows])  # noqa: E731
+    used = {w for r in rows for w in r["words"]}
+    vocab = sorted(set(vocabulary) | used)
+    return PackedSet(
+        lengths=np.array([r["length"] for r in rows], dtype=np.int32), phonemes=phon,
+        phoneme_lengths=np.array([len(s) for s in seqs], dtype=np.int32), words=words,
+        labels=np.array([" ".join(r["words"]) for r in rows]), sample_id=col("sample_id"),
+        action=col("action"), object_name=col("object_name"), object_shape=col("object_shape"),
+        object_color=col("object_color"), vocabulary=np.array(vocab),
+        au=streams.get("au"), sm=streams.get("sm"), vi=streams.get("vi"))
+
+
+def pack_corpus(corpus: Path | str, corpus_seed: int, vocabulary: Sequence[str], sm_key: str = "sm",
+                with_vi: bool = True, teacher: bool = True, n_pairs: int = 12) -> dict[str, Path]:
+    """Write packed/original.npz (and packed/teacher.npz) from every complete sample."""
+    corpus = Path(corpus)
+    dirs = ef.list_sample_dirs(corpus)
+    if not dirs:
+        raise ef.EmilFormatError(f"{corpus}: no complete samples to pack")
+    rows = _sample_rows(dirs, sm_key, with_vi)
+    out = {"original": write_packed(packed_path(corpus, False), pack_rows(rows, vocabulary))}
+    teacher_file = packed_path(corpus, True)
+    if teacher:
+        out["teacher"] = write_packed(teacher_file, pack_rows(_teacher_rows(rows, corpus_seed, n_pairs),
+                                                              vocabulary))
+    else:
+        teacher_file.unlink(missing_ok=True)
+    return out

@@ -1,0 +1,342 @@
+"""The corpus run: record the plan's missing samples in parallel worker processes, then
+redo the corpus-level steps (``finalize``), with a progress bar and a closing summary.
+
+Workers are "spawn" processes, each holding one PyBullet client at a time (one
+``record_sample`` after another) and, with features, its own VGG16-fc6 model (torch
+limited to one thread per worker). Every sample depends only on its job (seeded), and the
+corpus-level steps read the samples in sample order, so the corpus is the same whatever
+the number of workers or the order in which samples finish.
+
+Resuming: a sample counts as done when its folder exists (folders appear by an atomic
+rename, complete); leftover temporary folders and files of a killed run are removed, the
+missing samples are recorded and the corpus-level steps redone. Killing the run at any
+moment and starting the same command again gives the same corpus as one uninterrupted run.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+from collect import emil_files as ef
+from collect.corpus import STATE_DIR, CorpusPlan, SampleJob, write_settings
+
+TIMINGS_DIR = "timings"
+VISION_STATE = "vision.json"
+
+# --------------------------------------------------------------------------------------
+# Worker side
+# --------------------------------------------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def _init_worker(features: bool, vgg_weights: str) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    if features:
+        import warnings
+
+        from collect.vision_features import load_fc6_model
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            _WORKER["model"] = load_fc6_model(vgg_weights, seed=0)[0]
+
+
+def record_job(corpus: str, job: SampleJob, settings: dict) -> dict:
+    """Record and write one sample (runs in a worker); returns its result record."""
+    import resource
+
+    from nico_sim.cameras import CameraSettings
+    from nico_sim.recording import RecordingSettings, record_sample
+
+    from collect.sample_writer import write_recording
+
+    t0 = time.perf_counter()
+    result: dict = {"id": job.sample_id, "job": job}
+    try:
+        cam = CameraSettings(width=settings["width"], height=settings["height"], renderer=settings["renderer"])
+        rec = record_sample(job.object_name, job.action, job.seed,
+                            RecordingSettings(camera=cam, teacher=settings["teacher_camera"], audio=True))
+        t1 = time.perf_counter()
+        model = _WORKER.get("model")
+        write_recording(corpus, job, rec, settings, fc6_model=model)
+        out = rec.episode.outcome
+        result.update(ok=True, success=bool(out.success), reason=out.reason, n_frames=int(rec.episode.n_frames),
+                      max_current=float(rec.episode.current.max()),
+                      seconds={**rec.seconds, "write_and_features": time.perf_counter() - t1})
+    except Exception as exc:  # a failed sample is reported, the run goes on
+        result.update(ok=False, error=f"{type(exc).__name__}: {exc}", trace=traceback.format_exc(limit=4))
+    result["wall_s"] = time.perf_counter() - t0
+    result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return result
+
+
+# --------------------------------------------------------------------------------------
+# Main side
+# --------------------------------------------------------------------------------------
+
+@dataclass
+class Summary:
+    """What a run did."""
+
+    planned: int
+    already_present: int
+    recorded: int = 0
+    failures: list[tuple[str, str]] = field(default_factory=list)      # (sample id, error)
+    not_achieved: list[tuple[str, str]] = field(default_factory=list)  # (sample id, outcome reason)
+    high_current: list[tuple[str, float]] = field(default_factory=list)
+    wall_s: float = 0.0
+    sample_wall_s: float = 0.0
+    peak_rss_mb: float = 0.0
+    corpus_samples: int = 0
+
+    @property
+    def samples_per_minute(self) -> float:
+        return 60.0 * self.recorded / self.sample_wall_s if self.sample_wall_s > 0 else 0.0
+
+    def lines(self) -> list[str]:
+        out = [f"samples: {self.planned} planned, {self.already_present} already present, "
+               f"{self.recorded} recorded now, {len(self.failures)} failed; corpus holds {self.corpus_samples}",
+               f"wall time: {self.wall_s:.1f} s ({self.sample_wall_s:.1f} s recording, "
+               f"{self.samples_per_minute:.2f} samples/min)"
+               + (f"; peak memory per worker {self.peak_rss_mb:.0f} MB" if self.recorded else "")]
+        for sid, err in self.failures:
+            out.append(f"  FAILED {sid}: {err}")
+        if self.not_achieved:
+            out.append(f"action not achieved in {len(self.not_achieved)} sample(s) (still valid samples):")
+            out.extend(f"  {sid}: {reason}" for sid, reason in self.not_achieved)
+        if self.high_current:
+            out.append(f"current above 1000 mA in {len(self.high_current)} sample(s) (verify reports them):")
+            out.extend(f"  {sid}: max {c:.0f}" for sid, c in self.high_current)
+        return out
+
+
+def _is_done(corpus: Path, job: SampleJob) -> bool:
+    d = ef.sample_dir(corpus, job.action, job.sample_number)
+    if not d.is_dir():
+        return False
+    try:
+        m = ef.read_manifest(d)
+    except ef.EmilFormatError:
+        return False
+    return m.get("object_name") == job.object_name and int(m.get("trial", -1)) == job.trial
+
+
+def clean_leftovers(corpus: Path) -> list[Path]:
+    """Remove what a killed run leaves: stale sample folders and temporary files."""
+    removed = ef.clean_stale_tmp(corpus)
+    for folder in (corpus, corpus / "packed", corpus / STATE_DIR / "fc6", corpus / STATE_DIR / TIMINGS_DIR):
+        if folder.is_dir():
+            for p in folder.iterdir():
+                if p.is_file() and (p.name.startswith(ef.TMP_PREFIX) or p.name.endswith(".tmp")):
+                    p.unlink(missing_ok=True)
+                    removed.append(p)
+    return removed
+
+
+def _save_timing(corpus: Path, result: dict) -> None:
+    job = result["job"]
+    folder = corpus / STATE_DIR / TIMINGS_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    doc = {k: result[k] for k in ("seconds", "wall_s", "peak_rss_mb", "n_frames") if k in result}
+    tmp = folder / f"{ef.TMP_PREFIX}{os.getpid()}-{job.action}-{job.sample_number}.json"
+    tmp.write_text(json.dumps(doc) + "\n")
+    os.replace(tmp, folder / f"{job.action}-{job.sample_number}.json")
+
+
+def _progress(total: int, initial: int, quiet: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="sample", dynamic_ncols=True, disable=quiet,
+                file=sys.stderr, desc="recording", smoothing=0.1)
+
+
+def record_samples(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, quiet: bool = False) -> None:
+    """Record `jobs` with plan.workers spawn processes, inserting db rows as they finish."""
+    corpus = plan.out
+    settings = plan.settings_record()
+    if not jobs:
+        return
+    t0 = time.perf_counter()
+    bar = _progress(summary.planned, summary.already_present, quiet)
+    workers = max(1, min(plan.workers, len(jobs)))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_init_worker,
+                               initargs=(plan.features, plan.vgg_weights))
+    try:
+        # keep at most 2 jobs per worker queued so memory stays bounded and order is steady
+        queue = list(jobs)
+        running: dict = {}
+        while queue or running:
+            while queue and len(running) < 2 * workers:
+                job = queue.pop(0)
+                running[pool.submit(record_job, str(corpus), job, settings)] = job
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in done:
+                job = running.pop(fut)
+                try:
+                    res = fut.result()
+                except BrokenProcessPool as exc:  # a worker died (killed, out of memory, crash)
+                    for j in [job, *running.values(), *queue]:
+                        summary.failures.append((j.sample_id, f"not recorded: a worker process died ({exc}); "
+                                                               f"run the same command again to resume"))
+                    queue, running = [], {}
+                    break
+                _handle(corpus, res, summary)
+                bar.update(1)
+                if res.get("ok"):
+                    bar.set_postfix_str(f"{res['id']} {res.get('wall_s', 0):.0f}s", refresh=False)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        bar.close()
+        raise
+    pool.shutdown(wait=True)
+    bar.close()
+    summary.sample_wall_s = time.perf_counter() - t0
+
+
+def _handle(corpus: Path, res: dict, summary: Summary) -> None:
+    job = res["job"]
+    summary.peak_rss_mb = max(summary.peak_rss_mb, res.get("peak_rss_mb", 0.0))
+    if not res.get("ok"):
+        summary.failures.append((job.sample_id, res["error"]))
+        return
+    d = ef.sample_dir(corpus, job.action, job.sample_number)
+    m = ef.read_manifest(d)
+    ef.insert_sample(corpus, ef.SampleRow(job.sample_number, job.object_name, job.action, m["timecode"]))
+    _save_timing(corpus, res)
+    summary.recorded += 1
+    if not res["success"]:
+        summary.not_achieved.append((job.sample_id, res["reason"]))
+    if res["max_current"] > 1000.0:
+        summary.high_current.append((job.sample_id, res["max_current"]))
+
+
+def _vision_up_to_date(corpus: Path, state: dict) -> bool:
+    from collect.vision_features import VISION_PCA_FILE
+
+    path = corpus / STATE_DIR / VISION_STATE
+    if not path.is_file() or not (corpus / VISION_PCA_FILE).is_file():
+        return False
+    try:
+        old = json.loads(path.read_text())
+    except ValueError:
+        return False
+    return old == state
+
+
+def _vision_state(dirs: list[Path], weights_desc: str, input_size: int) -> dict:
+    """What the vision step's result depends on: every sample's manifest (which lists its
+    features.npz and videos), the weights and the input size."""
+    return {"samples": [f"{d.parent.name}/{d.name}:{ef.sha256_file(d / ef.MANIFEST_FILE)[:16]}" for d in dirs],
+            "weights": weights_desc, "input_size": input_size}
+
+
+def _fc6_loader(plan: CorpusPlan):
+    def load():
+        import warnings
+
+        import torch
+
+        from collect.vision_features import load_fc6_model
+
+        torch.set_num_threads(1)  # the same thread count as the workers: identical fc6 values
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return load_fc6_model(plan.vgg_weights, seed=0)[0]
+    return load
+
+
+def weights_description(weights: str) -> str:
+    """The manifest's description of resolved VGG16 weights (as load_fc6_model gives it)."""
+    if weights == "random":
+        return "random:seed=0"
+    if weights == "imagenet":
+        return "imagenet:IMAGENET1K_V1"
+    return f"file:{Path(weights)}:sha256={ef.sha256_file(weights)[:16]}"
+
+
+def finish_corpus(plan: CorpusPlan, quiet: bool = False, missing: list[str] = ()) -> str | None:
+    """The corpus-level steps (idempotent); returns the vision weights description."""
+    from collect import finalize
+    from collect.packing import pack_corpus
+
+    corpus = plan.out
+    say = (lambda s: None) if quiet else (lambda s: print(s, file=sys.stderr))
+    finalize.rebuild_db(corpus)
+    dirs = ef.list_sample_dirs(corpus)
+    if not dirs:
+        return None
+    weights_desc = None
+    if plan.features:
+        weights_desc = weights_description(plan.vgg_weights)
+        if not _vision_up_to_date(corpus, _vision_state(dirs, weights_desc, plan.vgg_size)):
+            say(f"vision: PCA of VGG16 fc6 ({plan.vgg_size} px input) over {len(dirs)} samples")
+            finalize.vision_step(corpus, _fc6_loader(plan), plan.vgg_size, weights_desc, progress=say)
+            state = _vision_state(dirs, weights_desc, plan.vgg_size)
+            (corpus / STATE_DIR / VISION_STATE).write_text(json.dumps(state))
+    say("packing the training sets")
+    from collect.language import vocabulary as catalog_vocabulary
+
+    settings = json.loads((corpus / STATE_DIR / "settings.json").read_text())
+    vocab = catalog_vocabulary(settings["objects"], settings["actions"], teacher=True)
+    pack_corpus(corpus, plan.seed, vocab, sm_key=plan.packed_sm, with_vi=plan.features,
+                teacher=plan.teacher_data)
+    finalize.write_corpus_manifest(corpus, settings, vocab, weights_desc, missing=sorted(missing))
+    return weights_desc
+
+
+def run_corpus(plan: CorpusPlan, quiet: bool = False) -> Summary:
+    """Record what is missing, then finish the corpus; returns the summary."""
+    t0 = time.perf_counter()
+    corpus = plan.out
+    corpus.mkdir(parents=True, exist_ok=True)
+    lock = _lock(corpus)
+    try:
+        return _run_locked(plan, quiet, t0)
+    finally:
+        lock.close()
+
+
+def _lock(corpus: Path):
+    """Hold <corpus>/.collect/run.lock for the run (one run per corpus at a time)."""
+    import fcntl
+
+    from collect.corpus import PlanError
+
+    (corpus / STATE_DIR).mkdir(parents=True, exist_ok=True)
+    fh = open(corpus / STATE_DIR / "run.lock", "w")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise PlanError(f"--out {corpus}: another collect run is writing this corpus") from None
+    return fh
+
+
+def _run_locked(plan: CorpusPlan, quiet: bool, t0: float) -> Summary:
+    corpus = plan.out
+    write_settings(plan)
+    (corpus / "manifest.json").unlink(missing_ok=True)  # rewritten when the corpus is complete
+    clean_leftovers(corpus)
+    jobs = plan.jobs()
+    pending = [j for j in jobs if not _is_done(corpus, j)]
+    summary = Summary(planned=len(jobs), already_present=len(jobs) - len(pending))
+    record_samples(plan, pending, summary, quiet)
+    finish_corpus(plan, quiet, missing=[sid for sid, _ in summary.failures])
+    if plan.plots:
+        from collect.plots import write_plots
+
+        write_plots(corpus)
+    summary.corpus_samples = len(ef.list_sample_dirs(corpus))
+    summary.wall_s = time.perf_counter() - t0
+    return summary

@@ -1,0 +1,146 @@
+"""End to end: a tiny corpus recorded with 1 and 2 workers, resumed after a simulated
+crash, verified, and read back through the packed-set loader."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from collect import emil_files as ef
+from collect.cli import main
+
+TINY = ["--objects", "big_yellow die", "--actions", "push,pull", "--trials", "1", "--resolution", "64x48",
+        "--no-teacher-camera", "--vgg-weights", "random", "--vgg-size", "32", "--quiet"]
+WALL_TIME_PARTS = (".collect/timings",)
+
+
+def run(out: Path, *extra: str) -> int:
+    return main(["run", "--out", str(out), *TINY, *extra])
+
+
+def corpus_files(corpus: Path) -> dict[str, Path]:
+    """Every file of a corpus except the per-run wall-time records."""
+    out = {}
+    for p in sorted(corpus.rglob("*")):
+        rel = p.relative_to(corpus).as_posix()
+        if p.is_file() and not rel.startswith(WALL_TIME_PARTS):
+            out[rel] = p
+    return out
+
+
+def assert_same_corpus(a: Path, b: Path) -> None:
+    fa, fb = corpus_files(a), corpus_files(b)
+    assert sorted(fa) == sorted(fb)
+    differ = []
+    for rel in fa:
+        if rel.startswith("packed/"):  # zip headers carry the write time: compare the arrays
+            with np.load(fa[rel]) as za, np.load(fb[rel]) as zb:
+                assert sorted(za.files) == sorted(zb.files), rel
+                differ += [f"{rel}:{k}" for k in za.files if not np.array_equal(za[k], zb[k])]
+        elif fa[rel].read_bytes() != fb[rel].read_bytes():
+            differ.append(rel)
+    assert differ == []
+
+
+@pytest.fixture(scope="module")
+def one_worker(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("w1") / "corpus"
+    assert run(out, "--workers", "1") == 0
+    return out
+
+
+def test_corpus_layout(one_worker):
+    c = one_worker
+    dirs = ef.list_sample_dirs(c)
+    assert [f"{d.parent.name}/{d.name}" for d in dirs] == ["pull/21", "push/20"]
+    rows = ef.read_samples(c)
+    assert [(r.action, r.sample_number, r.object_name) for r in rows] == [
+        ("push", 20, "big_yellow die"), ("pull", 21, "big_yellow die")]
+    for d in dirs:
+        names = {p.name for p in d.iterdir()}
+        assert {"left_cam_synced_data.csv", "right_cam_synced_data_norm.csv", "left_cam_vision_table.mp4",
+                "right_cam_vision_full.mp4", "right_cam_boxes.csv", "meta.json", "features.npz"} <= names
+        assert len(list(d.glob("*.wav"))) == 1
+        meta = json.loads((d / "meta.json").read_text())
+        assert meta["label"] == f"{d.parent.name} big yellow die"
+        assert meta["object"]["category"] == "die" and meta["resolution"] == [64, 48]
+        feats = ef.read_features(d)
+        rows_right = ef.read_synced_csv(d / ef.synced_csv_name("right")).n_rows
+        assert {k: v.shape[0] for k, v in feats.items()} == {k: rows_right for k in feats}
+        assert feats["vi"].shape[1] == 19 and feats["mfcc"].shape[1] == 13
+        assert ef.count_video_frames(d / ef.video_name("right")) == rows_right
+    manifest = json.loads((c / "manifest.json").read_text())
+    assert manifest["vision_weights"] == "random:seed=0" and manifest["n_samples"] == 2
+    assert "big" in manifest["vocabulary"] and len(manifest["phoneme_inventory"]) == 44
+
+
+def test_packed_sets_load(one_worker):
+    from collect.packed import load_packed
+
+    orig = load_packed(one_worker)
+    teach = load_packed(one_worker, teacher=True)
+    assert orig.modalities == ("au", "sm", "vi") and orig.n_pairs == 2
+    assert teach.n_pairs == 24
+    assert sorted(set(teach.sample_id)) == sorted(orig.sample_id)
+    # pair 0 of each sample is the original; the 12 pairs of a sample are distinct
+    for sid in orig.sample_id:
+        rows = np.flatnonzero(teach.sample_id == sid)
+        i = int(np.flatnonzero(orig.sample_id == sid)[0])
+        assert np.array_equal(teach.sm[rows[0]], orig.sm[i]) and teach.labels[rows[0]] == orig.labels[i]
+        keys = {(str(teach.labels[r]), teach.sm[r].tobytes()) for r in rows}
+        assert len(keys) == 12
+
+
+def test_two_workers_give_the_same_corpus(one_worker, tmp_path):
+    out = tmp_path / "corpus"
+    assert run(out, "--workers", "2") == 0
+    assert_same_corpus(one_worker, out)
+
+
+def test_resume_after_a_crash_finishes_the_same_corpus(one_worker, tmp_path):
+    """State a kill can leave: one sample done (no db row yet), a half-written sample folder
+    of a dead writer, stale temp files, no packed sets / corpus manifest."""
+    out = tmp_path / "corpus"
+    shutil.copytree(one_worker, out)
+    shutil.rmtree(out / "pull" / "21")
+    (out / ".collect" / "fc6" / "pull-21.npy").unlink()
+    dead = out / "pull" / ".tmp-21-999999"  # pid 999999: not running
+    dead.mkdir()
+    (dead / "left_cam_synced_data.csv").write_text("partial")
+    (out / "packed" / "teacher.npz").unlink()
+    (out / "manifest.json").unlink()
+    (out / ef.DB_FILE).unlink()
+    (out / ".tmp-123-manifest.json").write_text("partial")
+    assert run(out, "--workers", "1") == 0
+    assert_same_corpus(one_worker, out)
+
+
+def test_verify_reports_corruption(one_worker, tmp_path, capsys):
+    out = tmp_path / "corpus"
+    shutil.copytree(one_worker, out)
+    main(["verify", str(out)])
+    clean = capsys.readouterr().out
+    # known sim behaviour (reported to the lead): only these rules may fire on a fresh corpus
+    fired = {line.split(": ")[1] for line in clean.splitlines() if ": " in line and not line.startswith("ok")}
+    assert fired <= {"current_range", "arm_jump"}
+    csv_path = out / "push" / "20" / ef.synced_csv_name("left")
+    csv_path.write_text(csv_path.read_text().replace("\n", "\n", 1)[:-200])
+    (out / "pull" / "21" / ef.video_name("left", "table")).unlink()
+    assert main(["verify", str(out)]) == 1
+    text = capsys.readouterr().out
+    assert "push/20: checksum: left_cam_synced_data.csv" in text
+    assert "pull/21: checksum: left_cam_vision_table.mp4 is listed in the manifest but missing" in text
+    (out / "manifest.json").unlink()
+    assert main(["verify", str(out)]) == 1
+    assert "<corpus>: corpus_manifest: manifest.json is missing" in capsys.readouterr().out
+
+
+def test_info_lists_counts_and_settings(one_worker, capsys):
+    assert main(["info", str(one_worker)]) == 0
+    text = capsys.readouterr().out
+    assert "2 samples" in text and "push 1" in text and "pull 1" in text
+    assert "64x48" in text and "random:seed=0" in text and "packed/teacher.npz: 24 pairs" in text
