@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import time
 from contextlib import contextmanager
-from types import SimpleNamespace
 
 import pybullet as p
 
@@ -27,27 +26,8 @@ SIZES = ((64, 48), (128, 96), (160, 128), (cam.DEFAULT_WIDTH, cam.DEFAULT_HEIGHT
 
 @contextmanager
 def scene(renderer: str):
-    """A World with a 5 cm box on the marked spot; for "egl" the plugin is loaded first.
-
-    World does not take a renderer yet, so its client is wrapped here to prepare it.
-    """
-    original = world_module.bullet_client
-
-    def client(*args, **kwargs):
-        bc = original.BulletClient(*args, **kwargs)
-        try:
-            cam.prepare_renderer(bc, renderer)
-        except Exception:
-            bc.disconnect()
-            raise
-        return bc
-
-    if renderer == "egl":
-        world_module.bullet_client = SimpleNamespace(BulletClient=client)
-    try:
-        w = World(seed=0)
-    finally:
-        world_module.bullet_client = original
+    """A World with a 5 cm box on the marked spot; for "egl" the plugin is loaded first."""
+    w = World(seed=0, renderer=renderer)
     try:
         half = [0.025] * 3
         box = w.bc.createMultiBody(

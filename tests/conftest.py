@@ -13,3 +13,15 @@ def world():
         yield w
     finally:
         w.close()
+
+
+@pytest.fixture
+def one_thread():
+    """Run a test with one torch thread (the machine's 2 cores are shared; results are
+    reproducible bit for bit at one thread)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -5,8 +5,6 @@ import math
 import os
 import subprocess
 import sys
-from contextlib import contextmanager
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -229,30 +227,9 @@ def test_same_seed_renders_the_same_pixels():
 
 # --- renderers --------------------------------------------------------------------------
 
-@contextmanager
-def world_with_renderer(renderer: str):
-    """A World whose client is prepared for the renderer before its bodies are built
-    (World has no renderer argument yet)."""
-    original = world_module.bullet_client
-
-    def client(*args, **kwargs):
-        bc = original.BulletClient(*args, **kwargs)
-        try:
-            cam.prepare_renderer(bc, renderer)
-        except Exception:
-            bc.disconnect()
-            raise
-        return bc
-
-    world_module.bullet_client = SimpleNamespace(BulletClient=client)
-    try:
-        w = World(seed=0)
-    finally:
-        world_module.bullet_client = original
-    try:
-        yield w
-    finally:
-        w.close()
+def world_with_renderer(renderer: str) -> World:
+    """A World whose client is prepared for the renderer before its bodies are built."""
+    return World(seed=0, renderer=renderer)
 
 
 def test_egl_without_preparation_is_a_clear_error(world):

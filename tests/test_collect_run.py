@@ -3,7 +3,6 @@ crash, verified, and read back through the packed-set loader."""
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 

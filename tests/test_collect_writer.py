@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from collect import emil_files as ef
-from collect.corpus import SampleJob, make_plan
+from collect.corpus import make_plan
 from collect.runner import Summary
 from collect.sample_writer import BOXES_FILE, TEACHER_VIDEO, write_recording
 from collect.verify import verify_sample

@@ -11,12 +11,7 @@ from model.fused import recurrence
 SIZES = (3, 5, 4)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def stack(variant: str, members: int = 1) -> CTRNNStack:

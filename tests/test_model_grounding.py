@@ -11,12 +11,7 @@ from model.grounding import GroundingModel
 DIMS = {"au": 13, "sm": 16, "vi": 19}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def batch(members: int, lengths: list[int], steps: int, modalities=("au", "sm", "vi"), seed=0):

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 
 from .catalog import BANANA_ARC, ObjectSpec
 from .textures import texture_file
@@ -142,7 +141,7 @@ def car_axle_z(spec: ObjectSpec) -> float:
     return -(wheel_r * 1.2 + body_h) / 2 + wheel_r
 
 
-def _shape_args(bc, part: Part, rgba):  # noqa: ARG001
+def _shape_args(bc, part: Part):
     """Keyword arguments for createCollisionShape and createVisualShape of one part."""
     if part.kind == "sphere":
         return dict(shapeType=bc.GEOM_SPHERE, radius=part.dims[0]), dict(shapeType=bc.GEOM_SPHERE, radius=part.dims[0])
@@ -177,7 +176,7 @@ def _volume(part: Part) -> float:
 
 
 def _shapes(bc, part: Part, rgba) -> tuple[int, int]:
-    c, v = _shape_args(bc, part, rgba)
+    c, v = _shape_args(bc, part)
     col = bc.createCollisionShape(**c, collisionFramePosition=part.pos, collisionFrameOrientation=part.orn)
     vis = bc.createVisualShape(**v, rgbaColor=rgba, visualFramePosition=part.pos, visualFrameOrientation=part.orn)
     return col, vis
