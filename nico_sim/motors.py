@@ -62,11 +62,12 @@ MOTORS: dict[str, MotorSpec] = {}
 for _name in EMIL_MOTORS[:6]:
     _lo, _hi = ub.ARM_JOINT_LIMITS[_name]
     _servo = SR_SEED56 if _name.startswith("r_wrist") else MX64
-    # r_arm_x's motor range is [-5, 170] degrees: its zero sits 30 degrees into that range;
+    # r_arm_x's motor range is [-5, 170] degrees and the arm works with it rolled about -60
+    # to -100 joint degrees: the motor's zero sits 100 degrees from the joint's;
     # r_wrist_x's is [-50, 35]: the motor counts the upward bend negative
     MOTORS[_name] = MotorSpec(_name, _servo, (_name,), _lo, _hi,
                               sign=-1.0 if _name == "r_wrist_x" else 1.0,
-                              offset_deg=30.0 if _name == "r_arm_x" else 0.0)
+                              offset_deg=100.0 if _name == "r_arm_x" else 0.0)
 for _name in ("r_indexfingers_x", "r_thumb_x"):
     MOTORS[_name] = MotorSpec(_name, SR_SEED56, _finger_joints(_name), *ub.FINGER_LIMIT,
                               sign=-1.0, offset_deg=-160.0, scale=_FINGER_SCALE)
