@@ -40,6 +40,7 @@ def main() -> int:
         results = pool.map(_one, jobs, chunksize=1)
     ok = {}
     frames = []
+    over = [(n_, a_, s_, c) for n_, a_, s_, _, _, _, c in results if c > 1000.0]
     for name, action, seed, success, reason, n, cmax in results:
         ok[(name, action)] = ok.get((name, action), 0) + int(success)
         frames.append(n)
@@ -51,6 +52,8 @@ def main() -> int:
     total = sum(ok.values())
     per_action = {a: sum(ok[(n, a)] for n in names) for a in ACTIONS}
     print("| **all** | " + " | ".join(f"{per_action[a]}/{len(names) * len(seeds)}" for a in ACTIONS) + " |")
+    for name, action, seed, cmax in over:
+        print(f"CURRENT {name} {action} seed {seed}: arm current peaked at {cmax:.0f} mA (EMIL's limit 1000)")
     print(f"\n{total}/{len(jobs)} episodes achieved their action ({100 * total / len(jobs):.1f} %); "
           f"frames per episode {min(frames)}..{max(frames)}; wall {time.perf_counter() - t0:.0f} s")
     return 0
