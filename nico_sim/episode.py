@@ -20,7 +20,9 @@ import numpy as np
 from .actions import ObjectFrame, Trajectory, action_script, plan
 from .current import CurrentModel
 from .kinematics import ARM_JOINTS
-from .motors import EMIL_MOTORS, MOTORS
+from . import urdf_builder as ub
+from .motors import EMIL_MOTORS, MOTORS, MX64
+from .robot import POSITION_GAIN, VELOCITY_GAIN
 from .objects import spawn
 from .objects.builder import BuiltObject
 from .objects.spawn import SETTLE_STEPS, Placement, draw_placement
@@ -29,6 +31,7 @@ from .world import TIME_STEP
 
 FRAME_RATE = 30
 STEPS_PER_FRAME = round(1.0 / (FRAME_RATE * TIME_STEP))  # 8
+WRIST_TORQUE_LIMIT = 1.2  # N m the wrist servos are set to while streaming the arm's goals
 CLOSED_CURL = -1.25  # rad per finger segment when the hand closes
 HAND_SPEED = 1.1  # rad/s of the finger servos: under 10 motor degrees per 30 Hz row (EMIL rule)
 SUCCESS_SHIFT = 0.02  # m an object must move for push, pull (along x)
@@ -144,7 +147,8 @@ def run_episode(
     n_sum = 0
     seg_index = -1
     t_start = world.time
-    effort = [MOTORS[j].servo == "MX-64" and 6.0 or 1.2 for j in ARM_JOINTS]
+    effort = [ub.MX64_EFFORT if MOTORS[j].servo == MX64 else WRIST_TORQUE_LIMIT for j in ARM_JOINTS]
+    kp, kd = [POSITION_GAIN] * 6, [VELOCITY_GAIN] * 6
     for step in range(n_steps):
         t = step * TIME_STEP
         k = traj.segment_at(t)
@@ -174,7 +178,7 @@ def run_episode(
         q_goal, qd_goal = traj.at(t, k)
         bc.setJointMotorControlArray(
             robot.body, arm_idx, bc.POSITION_CONTROL, targetPositions=q_goal.tolist(),
-            targetVelocities=qd_goal.tolist(), forces=effort, positionGains=[0.25] * 6, velocityGains=[1.0] * 6,
+            targetVelocities=qd_goal.tolist(), forces=effort, positionGains=kp, velocityGains=kd,
         )
         world.step()
         touch.update()

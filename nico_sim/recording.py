@@ -82,8 +82,7 @@ def record_sample(object_name: str, action: str, seed: int, settings: RecordingS
 
         episode = run_episode(world, object_name, action, seed, on_object=on_object, on_step=on_step,
                               on_frame=on_frame)
-        crops = {eye: settings.camera.table_crop(eye) if settings.camera.table_crops else eyes.settings.table_crop(eye)
-                 for eye in ("left", "right")}
+        crops = {eye: eyes.settings.table_crop(eye) for eye in ("left", "right")}
         camera_record = eyes.record()
     audio = None
     if "ears" in state:

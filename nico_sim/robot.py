@@ -15,7 +15,7 @@ import numpy as np
 
 from . import urdf_builder as ub
 from .kinematics import ARM_JOINTS, arm_kinematics
-from .motors import EMIL_MOTORS, MOTORS, MX64, motor_spec
+from .motors import EMIL_MOTORS, MOTORS, motor_spec
 
 POSITION_GAIN = 0.25
 VELOCITY_GAIN = 1.0
@@ -157,6 +157,3 @@ def _shares(joints: tuple[str, ...]) -> list[float]:
     fingers = {j.rsplit("_", 1)[0] for j in joints}
     return [(DISTAL_SHARE if j.endswith("_dist") else 1.0 - DISTAL_SHARE) / len(fingers) for j in joints]
 
-
-def is_mx64(motor: str) -> bool:
-    return motor_spec(motor).servo == MX64
