@@ -22,7 +22,7 @@ from .current import CurrentModel
 from .kinematics import ARM_JOINTS
 from . import urdf_builder as ub
 from .motors import EMIL_MOTORS, MOTORS, MX64
-from .robot import POSITION_GAIN, VELOCITY_GAIN
+from .robot import POSITION_GAIN, VELOCITY_GAIN, TendonShafts
 from .objects import spawn
 from .objects.builder import BuiltObject
 from .objects.spawn import SETTLE_STEPS, Placement, draw_placement
@@ -32,6 +32,10 @@ from .world import TIME_STEP
 FRAME_RATE = 30
 STEPS_PER_FRAME = round(1.0 / (FRAME_RATE * TIME_STEP))  # 8
 WRIST_TORQUE_LIMIT = 1.2  # N m the wrist servos are set to while streaming the arm's goals
+# N m the shoulder and elbow MX-64s are limited to (Dynamixel's torque-limit register, 22 % of
+# stall): enough to lift the heaviest toy, and a blocked arm yields instead of pushing through,
+# so its current reading stays under EMIL's 1000 mA (at most ~975 mA with gear friction)
+ARM_TORQUE_LIMIT = 1.3
 CLOSED_CURL = -1.25  # rad per finger segment when the hand closes
 HAND_SPEED = 1.1  # rad/s of the finger servos: under 10 motor degrees per 30 Hz row (EMIL rule)
 SUCCESS_SHIFT = 0.02  # m an object must move for push, pull (along x)
@@ -147,8 +151,9 @@ def run_episode(
     n_sum = 0
     seg_index = -1
     t_start = world.time
-    effort = [ub.MX64_EFFORT if MOTORS[j].servo == MX64 else WRIST_TORQUE_LIMIT for j in ARM_JOINTS]
+    effort = [ARM_TORQUE_LIMIT if MOTORS[j].servo == MX64 else WRIST_TORQUE_LIMIT for j in ARM_JOINTS]
     kp, kd = [POSITION_GAIN] * 6, [VELOCITY_GAIN] * 6
+    shafts = TendonShafts(robot, robot.read()[0])
     for step in range(n_steps):
         t = step * TIME_STEP
         k = traj.segment_at(t)
@@ -165,7 +170,7 @@ def run_episode(
             tau_sum[:] = 0.0
             vel_sum[:] = 0.0
             n_sum = 0
-            pos_deg[f] = [s.to_motor_deg(x) for s, x in zip(specs, q)]
+            pos_deg[f] = [s.to_motor_deg(x) for s, x in zip(specs, shafts.reading(q))]
             cur[f] = currents.read(tau, v)
             t_touch[f], n_touch[f], f_touch[f] = touch.reading()
             t_touch[f] -= t_start if n_touch[f] else 0.0
@@ -182,7 +187,8 @@ def run_episode(
         )
         world.step()
         touch.update()
-        _, v, tau = robot.read()
+        q, v, tau = robot.read()
+        shafts.update(q, TIME_STEP)
         tau_sum += tau
         vel_sum += v
         n_sum += 1

@@ -51,6 +51,7 @@ class Robot:
         # a fingertip pressed on an object from being bent back by its own proximal segment
         self._torque_share = {m: _shares(MOTORS[m].joints) for m in EMIL_MOTORS}
         self.goals: dict[str, float] = {m: 0.0 for m in EMIL_MOTORS}
+        self.speeds: dict[str, float] = {m: DEFAULT_SPEED[MOTORS[m].servo] for m in EMIL_MOTORS}
 
     # --- commands ------------------------------------------------------------------------
     def command(self, motor: str, position: float, speed: float | None = None, torque: float | None = None) -> None:
@@ -71,6 +72,7 @@ class Robot:
                 force=torque * share, maxVelocity=speed, positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN,
             )
         self.goals[motor] = position
+        self.speeds[motor] = speed
 
     def command_many(self, goals: Mapping[str, float], speed: float | None = None, torque: float | None = None) -> None:
         for m, q in goals.items():
@@ -146,6 +148,32 @@ class Robot:
         pose.update({"r_indexfingers_x": 0.0, "r_thumb_x": 0.0})
         pose.update(self.head_goal_towards(marked_spot))
         return pose
+
+
+class TendonShafts:
+    """The finger motors' shaft angles, which is what their position readings report.
+
+    A finger motor winds its tendon at most at its moving speed; when contact bends the
+    segments faster than that (a finger slipping round an object), the tendon goes slack
+    for a moment and the shaft follows at its own speed. ``update`` is called once per
+    physics step with the tendons' excursions (``Robot.read`` positions); ``reading``
+    puts the shaft angles in their place.
+    """
+
+    def __init__(self, robot: Robot, positions: np.ndarray):
+        self.robot = robot
+        self.index = np.array([i for i, m in enumerate(EMIL_MOTORS) if MOTORS[m].is_finger])
+        self.names = [EMIL_MOTORS[i] for i in self.index]
+        self.angles = np.asarray(positions, float)[self.index].copy()
+
+    def update(self, positions: np.ndarray, dt: float) -> None:
+        limit = np.array([self.robot.speeds[m] for m in self.names]) * dt
+        self.angles = np.clip(np.asarray(positions, float)[self.index], self.angles - limit, self.angles + limit)
+
+    def reading(self, positions: np.ndarray) -> np.ndarray:
+        out = np.array(positions, float)
+        out[self.index] = self.angles
+        return out
 
 
 DISTAL_SHARE = 0.7  # of a finger's tendon torque that acts on its distal joint

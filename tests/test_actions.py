@@ -101,6 +101,22 @@ def test_readings_stay_inside_emils_integrity_limits():
         assert rec.n_frames >= 100
 
 
+# episodes of the default corpus that once broke EMIL's rules: the hand bumping the pulled
+# car on its way home (3286 mA), the forearm pushing the large ball in the scoot retreat
+# (4160 mA), the thumb slipping round the heavy tomato (12.9 degrees in one row)
+ONCE_BROKEN = (("green car", "pull", 1340225757), ("large_red ball", "scoot", 143671276),
+               ("heavy tomato", "lift", 1991782716))
+
+
+@pytest.mark.parametrize("name,action,seed", ONCE_BROKEN)
+def test_contacts_after_the_action_stay_inside_emils_current_and_step_limits(name, action, seed):
+    rec = episode(name, action, seed)
+    arm = rec.current[:, :6]
+    assert arm.max() <= 1000.0, f"peak arm current {arm.max():.0f} mA"
+    assert np.abs(np.diff(rec.position_deg[:, :8], axis=0)).max() <= 10.0
+    assert rec.outcome.success, rec.outcome.reason
+
+
 def test_touch_sensor_feels_the_grasp_and_counts_its_samples():
     rec = episode("medium_yellow die", "lift", 1)
     hold = rec.phase == rec.phases.index("hold")

@@ -134,3 +134,26 @@ def test_target_outside_limits_names_the_motor_and_range(world):
 def test_only_one_world_per_process(world):
     with pytest.raises(RuntimeError, match="one PyBullet client per process"):
         World(seed=1)
+
+
+def test_finger_reading_follows_a_slipping_finger_at_the_motors_speed_then_catches_up():
+    from types import SimpleNamespace
+
+    from nico_sim.motors import EMIL_MOTORS
+    from nico_sim.robot import TendonShafts
+
+    thumb = EMIL_MOTORS.index("r_thumb_x")
+    robot = SimpleNamespace(speeds={m: 1.1 for m in EMIL_MOTORS})
+    q = np.zeros(len(EMIL_MOTORS))
+    shafts = TendonShafts(robot, q)
+    q = q.copy()
+    q[thumb] = -0.5  # contact bends the thumb 0.5 rad at once
+    q[0] = 0.3  # an arm motor is read as it is
+    dt = 1 / 240
+    shafts.update(q, dt)
+    first = shafts.reading(q)
+    assert first[0] == 0.3
+    assert first[thumb] == pytest.approx(-1.1 * dt)
+    for _ in range(200):
+        shafts.update(q, dt)
+    assert shafts.reading(q)[thumb] == pytest.approx(-0.5)
