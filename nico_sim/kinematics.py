@@ -41,6 +41,13 @@ def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
     )
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis of length 3 (np.cross costs more than the IK step)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
 @dataclass(frozen=True)
 class IKResult:
     q: np.ndarray  # the 6 arm joint angles, rad
@@ -74,6 +81,7 @@ class ArmKinematics:
                 names.append(j.name)
                 pending = np.eye(4)
         self._tool = pending
+        self._axis_array = np.array(self._axes)
         if tuple(names) != ARM_JOINTS:
             raise ValueError(f"arm chain {names} differs from the expected {ARM_JOINTS}")
         self.floor_edge_x = ub.TABLE_CENTER_XY[0] - ub.TABLE_TOP_SIZE[0] / 2
@@ -86,9 +94,7 @@ class ArmKinematics:
         out = []
         for origin, axis, angle in zip(self._origins, self._axes, q):
             T = T @ origin
-            R = np.eye(4)
-            R[:3, :3] = _rot(axis, angle)
-            T = T @ R
+            T = np.concatenate([T[:, :3] @ _rot(axis, angle), T[:, 3:]], axis=1)
             out.append(T)
         return out, T @ self._tool
 
@@ -96,16 +102,14 @@ class ArmKinematics:
         """4x4 pose of the tool centre in the chair (base) frame."""
         return self.frames(q)[1]
 
-    def _jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        frames, tool = self.frames(q)
-        p = tool[:3, 3]
-        Jp = np.zeros((3, 6))
-        Jw = np.zeros((3, 6))
-        for i, (T, axis) in enumerate(zip(frames, self._axes)):
-            w = T[:3, :3] @ axis
-            Jw[:, i] = w
-            Jp[:, i] = np.cross(w, p - T[:3, 3])
-        return tool, np.vstack([Jp, Jw])
+    def _jacobian(self, q: np.ndarray, frames: list[np.ndarray] | None = None,
+                  tool: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        if frames is None or tool is None:
+            frames, tool = self.frames(q)
+        F = np.stack(frames)
+        W = np.einsum("kij,kj->ki", F[:, :3, :3], self._axis_array)  # joint axes in the world
+        Jp = _cross(W, tool[:3, 3] - F[:, :3, 3])
+        return tool, np.vstack([Jp.T, W.T])
 
     def ik(
         self,
@@ -162,7 +166,8 @@ class ArmKinematics:
                 row = np.zeros(6)
                 for j in range(k + 1):
                     w = frames[j][:3, :3] @ self._axes[j]
-                    row[j] = np.cross(w, p - frames[j][:3, 3])[2]
+                    d = p - frames[j][:3, 3]
+                    row[j] = w[0] * d[1] - w[1] * d[0]  # z of w x d
                 rows.append(row)
                 errs.append(miss)
         return np.array(rows).reshape(-1, 6), np.array(errs)
@@ -171,7 +176,7 @@ class ArmKinematics:
         """Task-priority step: position (and floor clearance) first, orientation in their null
         space; joints not in ``free`` (pinned at a limit) get no share of it."""
         frames, tool = self.frames(q)
-        _, J = self._jacobian(q)
+        _, J = self._jacobian(q, frames, tool)
         J = J * free[None, :]
         rows, err = [J[:3]], [target - tool[:3, 3]]
         if floor_z is not None:
@@ -186,7 +191,7 @@ class ArmKinematics:
         for want, col in ((forward, 2), (down, 1)):
             if want is not None:
                 want_n = np.asarray(want, float) / np.linalg.norm(want)
-                eo.append(np.cross(tool[:3, col], want_n))
+                eo.append(_cross(tool[:3, col], want_n))
         if eo:
             Jo = np.vstack([J[3:]] * len(eo)) * w
             e_o = np.concatenate(eo) * w
