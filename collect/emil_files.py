@@ -45,32 +45,22 @@ from typing import Iterator, Mapping, Sequence
 import numpy as np
 
 from collect.language import label_text, label_words, phonemes
+from nico_sim import motors as _motors
 
 # --------------------------------------------------------------------------------------
 # Motors, limits, columns
 # --------------------------------------------------------------------------------------
 
-MOTORS: tuple[str, ...] = (
-    "r_shoulder_z", "r_shoulder_y", "r_arm_x", "r_elbow_y", "r_wrist_z", "r_wrist_x",
-    "r_indexfingers_x", "r_thumb_x", "head_z", "head_y",
-)
-ARM_MOTORS: tuple[str, ...] = MOTORS[:8]   # the 8 right arm/hand motors the model uses
-HEAD_MOTORS: tuple[str, ...] = MOTORS[8:]
+# The motor facts live with the robot (nico_sim.motors, numpy only); these are EMIL's names for them.
+MOTORS: tuple[str, ...] = _motors.EMIL_MOTORS
+ARM_MOTORS: tuple[str, ...] = _motors.MODEL_MOTORS   # the 8 right arm/hand motors the model uses
+HEAD_MOTORS: tuple[str, ...] = MOTORS[len(ARM_MOTORS):]
 
-MX64 = "MX-64"
-SR_SEED56 = "SR-SEED56"
-MOTOR_TYPES: dict[str, str] = {
-    "r_shoulder_z": MX64, "r_shoulder_y": MX64, "r_arm_x": MX64, "r_elbow_y": MX64,
-    "r_wrist_z": SR_SEED56, "r_wrist_x": SR_SEED56, "r_indexfingers_x": SR_SEED56,
-    "r_thumb_x": SR_SEED56, "head_z": MX64, "head_y": MX64,
-}
+MX64 = _motors.MX64
+SR_SEED56 = _motors.SR_SEED56
+MOTOR_TYPES: dict[str, str] = {m: _motors.MOTORS[m].servo for m in MOTORS}
 # Motor-side angle limits (degrees) used by EMIL's _norm.csv.
-POSITION_LIMITS_DEG: dict[str, tuple[float, float]] = {
-    "r_shoulder_z": (-100.0, 125.0), "r_shoulder_y": (-180.0, 179.0),
-    "r_arm_x": (-5.0, 170.0), "r_elbow_y": (-100.0, 100.0), "r_wrist_z": (-90.0, 90.0),
-    "r_wrist_x": (-50.0, 35.0), "r_indexfingers_x": (-160.0, 160.0),
-    "r_thumb_x": (-160.0, 160.0), "head_z": (-179.0, 180.0), "head_y": (-89.0, 79.0),
-}
+POSITION_LIMITS_DEG: dict[str, tuple[float, float]] = {m: _motors.MOTOR_DEG_LIMITS[m] for m in MOTORS}
 # Current normalisation range per motor type, in the motor's own units.
 CURRENT_LIMITS: dict[str, tuple[float, float]] = {MX64: (0.0, 1000.0), SR_SEED56: (0.0, 280.0)}
 
