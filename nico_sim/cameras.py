@@ -54,10 +54,8 @@ from typing import Iterator, Sequence
 
 import cv2
 import numpy as np
-import pybullet as p
-from pybullet_utils.bullet_client import BulletClient
-
 from . import urdf_builder as ub
+from ._pybullet import bullet_client, c_output_silenced, p
 
 RENDERERS = ("tiny", "egl")
 EYES = ("left", "right")
@@ -255,7 +253,8 @@ def _probe_egl() -> dict:
         _EGL_PROBE = RendererUnavailableError(
             "renderer 'egl': PyBullet's eglRenderer plugin is not installed; use renderer='tiny'")
         raise _EGL_PROBE
-    scratch = BulletClient(connection_mode=p.DIRECT)
+    with c_output_silenced():
+        scratch = bullet_client.BulletClient(connection_mode=p.DIRECT)
     try:
         plugin, text = _load_egl(scratch, path)
         if plugin < 0:

@@ -8,10 +8,9 @@ prepares the client for the cameras' renderer before any body is loaded.
 from __future__ import annotations
 
 import numpy as np
-import pybullet as p
-from pybullet_utils import bullet_client
 
 from . import urdf_builder as ub
+from ._pybullet import bullet_client, c_output_silenced, p
 from .robot import Robot
 
 TIME_STEP = 1.0 / 240.0
@@ -32,7 +31,8 @@ class World:
             raise RuntimeError("a World is already open in this process; close it first (one PyBullet client per process)")
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
-        self.bc = bullet_client.BulletClient(connection_mode=p.DIRECT)
+        with c_output_silenced():
+            self.bc = bullet_client.BulletClient(connection_mode=p.DIRECT)
         _open_worlds += 1
         self._closed = False
         self.renderer = renderer

@@ -157,3 +157,13 @@ def test_finger_reading_follows_a_slipping_finger_at_the_motors_speed_then_catch
     for _ in range(200):
         shafts.update(q, dt)
     assert shafts.reading(q)[thumb] == pytest.approx(-0.5)
+
+
+def test_opening_a_world_prints_nothing_into_a_corpus_runs_output():
+    import subprocess
+    import sys
+
+    code = "from nico_sim.world import World\nwith World(seed=0) as w:\n    w.step(10)\nprint('done')\n"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout == "done\n" and run.stderr == ""
