@@ -151,6 +151,7 @@ def main() -> None:
     args = parser.parse_args()
     threads = args.threads or torch.get_num_threads()
     torch.set_num_threads(1)  # single-model figures: one thread (small ops do not scale)
+    torch.set_flush_denormal(True)  # as training does (model.protocol.train_run)
     repeats = 1 if args.quick else 3
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, single-model figures on 1 thread, ensemble also on "

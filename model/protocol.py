@@ -107,7 +107,14 @@ class _State:
 
 def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
               progress: bool = True) -> RunResult:
-    """Train (or resume) all splits of one configuration and evaluate them on their test sets."""
+    """Train (or resume) all splits of one configuration and evaluate them on their test sets.
+
+    Sets torch's flush-denormal mode: gradients that fade through hundreds of steps (the
+    CTRNN's, with every tau = 1) otherwise reach the subnormal range, where the CPU is
+    several times slower (measured: CTRNN 0.262 -> 0.080 s per batch; values below 1.2e-38
+    become 0).
+    """
+    torch.set_flush_denormal(True)
     run_dir = Path(run_dir)
     if resume:
         if not (run_dir / "config.json").is_file():
