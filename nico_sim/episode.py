@@ -4,9 +4,9 @@
 (seeded placement), plans the action's trajectory on where the object actually lies, and
 steps the physics at 240 Hz while streaming the arm's goals. Every 8 physics steps (30 Hz,
 one reading per camera frame) it records the 10 EMIL motors' positions (degrees, motor
-convention) and currents (motor units, ``current.py``) and the fingertip touch sensor,
-and calls ``on_frame`` (for cameras); ``on_step`` is called after every physics step (for
-audio). It ends by checking the outcome: how far and where the object moved, whether it
+convention; a finger motor reports its shaft, ``robot.TendonShafts``) and currents (motor
+units, ``current.py``) and the fingertip touch sensor, and calls ``on_frame`` (for
+cameras); ``on_step`` is called after every physics step (for audio). It ends by checking the outcome: how far and where the object moved, whether it
 was lifted, dropped or missed, and whether the action achieved what its name says.
 """
 from __future__ import annotations
@@ -20,7 +20,6 @@ import numpy as np
 from .actions import ObjectFrame, Trajectory, action_script, plan
 from .current import CurrentModel
 from .kinematics import ARM_JOINTS
-from . import urdf_builder as ub
 from .motors import EMIL_MOTORS, MOTORS, MX64
 from .robot import POSITION_GAIN, VELOCITY_GAIN, TendonShafts
 from .objects import spawn
