@@ -6,8 +6,9 @@ steps the physics at 240 Hz while streaming the arm's goals. Every 8 physics ste
 one reading per camera frame) it records the 10 EMIL motors' positions (degrees, motor
 convention; a finger motor reports its shaft, ``robot.TendonShafts``) and currents (motor
 units, ``current.py``) and the fingertip touch sensor, and calls ``on_frame`` (for
-cameras); ``on_step`` is called after every physics step (for audio). It ends by checking the outcome: how far and where the object moved, whether it
-was lifted, dropped or missed, and whether the action achieved what its name says.
+cameras); ``on_step`` is called after every physics step (for audio). It ends by checking
+the outcome: how far and where the object moved, whether it was lifted, dropped or missed,
+and whether the action achieved what its name says.
 """
 from __future__ import annotations
 
