@@ -18,7 +18,7 @@ from model.errors import ModelError
 PROG = "nico-model"
 TRAIN_DEFAULTS = {"model": "amtrnn", "modalities": "au,sm,vi", "representation": "phonetic",
                   "loss": None, "glove": None, "teacher": False, "splits": 10, "epochs": 500,
-                  "patience": 50, "seed": 0, "checkpoint_every": 10}
+                  "patience": 150, "seed": 0, "checkpoint_every": 10}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -32,7 +32,7 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epochs", type=int, default=None, help="maximum epochs (default 500; the "
                    "paper's protocol: 5000)")
     p.add_argument("--patience", type=int, default=None,
-                   help="early-stopping patience in epochs (default 50)")
+                   help="early-stopping patience in epochs (default 150)")
     p.add_argument("--seed", type=int, default=None, help="split k uses seed+k (default 0)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=int, default=None,

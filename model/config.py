@@ -108,7 +108,7 @@ class TrainConfig:
     splits: int = 10
     seed: int = 0
     epochs: int = 500
-    patience: int = 50
+    patience: int = 150  # 50 stopped half the AMTRNN splits on a ~28 % plateau (README, Results)
     batch_size: int = 30
     learning_rate: float = 0.01
     rms_rho: float = 0.9
