@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
         _protocol_options(table)
         table.add_argument("--teacher", action="store_true", help="add the teacher-data rows/columns")
         table.add_argument("--out", default=None, help=f"output directory (default runs/{name})")
+        table.add_argument("--jobs", type=int, default=1,
+                           help="cells trained at once, each in its own process with --threads "
+                           "threads (default: the cores shared out); default 1")
         if name == "table1":
             table.add_argument("--glove", default=None, help="GloVe file: adds the word columns")
 
@@ -179,10 +182,12 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / args.command
     if args.command == "table1":
         _check_corpus(base, base.model.modalities, args.teacher)
-        path = run_table1(base, out, teacher=args.teacher, progress=not args.no_progress)
+        path = run_table1(base, out, teacher=args.teacher, progress=not args.no_progress,
+                          jobs=args.jobs, threads=args.threads)
     else:
         _check_corpus(dataclasses.replace(base, glove=None), ("au", "sm", "vi"), args.teacher)
-        path = run_table2(base, out, teacher=args.teacher, progress=not args.no_progress)
+        path = run_table2(base, out, teacher=args.teacher, progress=not args.no_progress,
+                          jobs=args.jobs, threads=args.threads)
     print(path.read_text(), end="")
     print(f"written: {path} and {path.with_suffix('.csv')}")
     return 0

@@ -3,15 +3,24 @@ Table 2 (the AMTRNN on every subset of the input modalities).
 
 Each cell is one :func:`model.protocol.train_run` in its own run directory under ``out``;
 a finished cell is reused and an interrupted one resumes, so re-running the command after an
-interruption continues where it stopped.
+interruption continues where it stopped. With ``jobs`` > 1 the cells train in that many
+worker processes at once, each with its own torch thread count (a cell's result does not
+depend on which process trains it).
 """
 from __future__ import annotations
 
+import multiprocessing
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 from pathlib import Path
 
+import torch
+
 from model.checkpoint import atomic_write_text
 from model.config import TrainConfig
+from model.errors import ModelError
 from model.ctrnn import VARIANTS
 from model.protocol import RunResult, train_run
 from model.tables import (TABLE2_BLOCKS, Cell, cells_csv, data_name, table1_markdown,
@@ -22,20 +31,50 @@ def _run(config: TrainConfig, run_dir: Path, progress: bool) -> RunResult:
     return train_run(config, run_dir, resume=(run_dir / "config.json").is_file(), progress=progress)
 
 
+def _worker_init(threads: int) -> None:
+    torch.set_num_threads(threads)
+
+
+def _run_cells(jobs: list[tuple[TrainConfig, Path]], progress: bool, workers: int,
+               threads: int | None) -> list[RunResult]:
+    """Train every (config, run directory) of ``jobs``: in this process when ``workers`` is 1,
+    else in ``workers`` spawned processes with ``threads`` torch threads each (default: the
+    cores shared out, at least 1). Progress then is one line per finished cell."""
+    if workers < 1:
+        raise ModelError(f"--jobs must be at least 1, got {workers}")
+    if workers == 1 or len(jobs) <= 1:
+        return [_run(config, run_dir, progress) for config, run_dir in jobs]
+    threads = threads or max(1, (os.cpu_count() or 1) // workers)
+    results: list[RunResult | None] = [None] * len(jobs)
+    context = multiprocessing.get_context("spawn")  # no fork of a process holding torch threads
+    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context,
+                             initializer=_worker_init, initargs=(threads,)) as pool:
+        futures = {pool.submit(_run, config, run_dir, False): i
+                   for i, (config, run_dir) in enumerate(jobs)}
+        for done, future in enumerate(as_completed(futures), 1):
+            i = futures[future]
+            results[i] = future.result()
+            if progress:
+                mean, se = results[i].summary["symbol_accuracy"]
+                print(f"[{done}/{len(jobs)}] {jobs[i][1].name}: phoneme accuracy "
+                      f"{mean:.1f} ± {se:.1f} %", file=sys.stderr, flush=True)
+    return results  # type: ignore[return-value]
+
+
 def _cell(row: str, column: str, result: RunResult, metric: str) -> Cell:
     mean, se = result.summary[metric]
     return Cell(row, column, mean, se, len(result.per_split), metric)
 
 
 def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
-               progress: bool = True) -> Path:
+               progress: bool = True, jobs: int = 1, threads: int | None = None) -> Path:
     """Train CTRNN, MTRNN and AMTRNN on the phonetic (and, with ``base.glove``, word)
     representation of the original (and, with ``teacher``, teacher) data; write
     ``table1.md`` and ``table1.csv`` in ``out``. Returns the Markdown path."""
     out = Path(out)
     corpus = Path(base.corpus).name
     representations = ["phonetic"] + (["word"] if base.glove else [])
-    cells: dict = {}
+    plan: list[tuple[tuple, str, str, TrainConfig, Path, str]] = []
     for flag in [False] + ([True] if teacher else []):
         for rep in representations:
             for variant in VARIANTS:
@@ -43,30 +82,33 @@ def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
                                 loss="ce" if rep == "phonetic" else "mse")
                 config = replace(base, teacher=flag, model=model)
                 run_dir = out / f"{'teacher' if flag else 'original'}_{rep}_{variant}"
-                result = _run(config, run_dir, progress)
                 metric = "symbol_accuracy" if rep == "phonetic" else "word_accuracy"
                 key = (variant, data_name(corpus, flag), rep)
-                cells[key] = _cell(variant, f"{key[1]} / {rep}", result, metric)
+                plan.append((key, variant, f"{key[1]} / {rep}", config, run_dir, metric))
+    results = _run_cells([(c, d) for *_, c, d, _ in plan], progress, jobs, threads)
+    cells = {key: _cell(row, column, result, metric)
+             for (key, row, column, _, _, metric), result in zip(plan, results)}
     atomic_write_text(out / "table1.md", table1_markdown(corpus, cells))
     atomic_write_text(out / "table1.csv", cells_csv(list(cells.values())))
     return out / "table1.md"
 
 
 def run_table2(base: TrainConfig, out: str | Path, teacher: bool = False,
-               progress: bool = True) -> Path:
+               progress: bool = True, jobs: int = 1, threads: int | None = None) -> Path:
     """Train the phonetic AMTRNN on each of the 7 modality subsets; write ``table2.md/.csv``."""
     out = Path(out)
     corpus = Path(base.corpus).name
-    cells: dict = {}
+    plan = []
     for flag in [False] + ([True] if teacher else []):
         for combo in [c for block in TABLE2_BLOCKS for c in block]:
             model = replace(base.model, variant="amtrnn", representation="phonetic", loss="ce",
                             modalities=tuple(combo.split(",")))
             config = replace(base, teacher=flag, model=model)
             run_dir = out / f"{'teacher' if flag else 'original'}_{combo.replace(',', '+')}"
-            result = _run(config, run_dir, progress)
-            key = (data_name(corpus, flag), combo)
-            cells[key] = _cell(key[0], combo, result, "symbol_accuracy")
+            plan.append(((data_name(corpus, flag), combo), config, run_dir))
+    results = _run_cells([(c, d) for _, c, d in plan], progress, jobs, threads)
+    cells = {key: _cell(key[0], key[1], result, "symbol_accuracy")
+             for (key, _, _), result in zip(plan, results)}
     atomic_write_text(out / "table2.md", table2_markdown(corpus, cells))
     atomic_write_text(out / "table2.csv", cells_csv(list(cells.values())))
     return out / "table2.md"

@@ -60,6 +60,13 @@ def test_table_command_writes_markdown_and_csv(corpus, tmp_path, capsys):
     text = (out / "table2.md").read_text()
     assert "| Sensory input | au + sm + vi |" in text and " ± n/a" in text
     assert len((out / "table2.csv").read_text().splitlines()) == 1 + 7
+    # the same cells trained in 2 worker processes give the same table
+    parallel = tmp_path / "t2_jobs"
+    assert main(["table2", "--corpus", str(corpus), "--splits", "1", "--epochs", "1",
+                 "--out", str(parallel), "--no-progress", "--jobs", "2", "--threads", "1"]) == 0
+    assert (parallel / "table2.csv").read_text() == (out / "table2.csv").read_text()
+    assert "--jobs must be at least 1, got 0" in error_of(
+        capsys, ["table1", "--corpus", str(corpus), "--out", str(tmp_path / "t1"), "--jobs", "0"])
 
 
 def test_bad_input_gives_one_line_and_exit_2(corpus, tmp_path, capsys):
