@@ -51,13 +51,17 @@ def _run_cells(jobs: list[tuple[TrainConfig, Path]], progress: bool, workers: in
                              initializer=_worker_init, initargs=(threads,)) as pool:
         futures = {pool.submit(_run, config, run_dir, False): i
                    for i, (config, run_dir) in enumerate(jobs)}
-        for done, future in enumerate(as_completed(futures), 1):
-            i = futures[future]
-            results[i] = future.result()
-            if progress:
-                mean, se = results[i].summary["symbol_accuracy"]
-                print(f"[{done}/{len(jobs)}] {jobs[i][1].name}: phoneme accuracy "
-                      f"{mean:.1f} ± {se:.1f} %", file=sys.stderr, flush=True)
+        try:
+            for done, future in enumerate(as_completed(futures), 1):
+                i = futures[future]
+                results[i] = future.result()
+                if progress:
+                    mean, se = results[i].summary["symbol_accuracy"]
+                    print(f"[{done}/{len(jobs)}] {jobs[i][1].name}: phoneme accuracy "
+                          f"{mean:.1f} ± {se:.1f} %", file=sys.stderr, flush=True)
+        except BaseException:  # a failed cell: start no more (running ones finish; rerun resumes)
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
     return results  # type: ignore[return-value]
 
 

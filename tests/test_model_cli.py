@@ -65,6 +65,10 @@ def test_table_command_writes_markdown_and_csv(corpus, tmp_path, capsys):
     assert main(["table2", "--corpus", str(corpus), "--splits", "1", "--epochs", "1",
                  "--out", str(parallel), "--no-progress", "--jobs", "2", "--threads", "1"]) == 0
     assert (parallel / "table2.csv").read_text() == (out / "table2.csv").read_text()
+    # a cell failing in a worker (stored with other options) is one clear error, exit 2
+    assert "options differ" in error_of(
+        capsys, ["table2", "--corpus", str(corpus), "--splits", "2", "--epochs", "1",
+                 "--out", str(parallel), "--no-progress", "--jobs", "2", "--threads", "1"])
     assert "--jobs must be at least 1, got 0" in error_of(
         capsys, ["table1", "--corpus", str(corpus), "--out", str(tmp_path / "t1"), "--jobs", "0"])
 
