@@ -20,8 +20,8 @@ import torch
 
 from model.checkpoint import atomic_write_text
 from model.config import TrainConfig
-from model.errors import ModelError
 from model.ctrnn import VARIANTS
+from model.errors import ModelError
 from model.protocol import RunResult, train_run
 from model.tables import (TABLE2_BLOCKS, Cell, cells_csv, data_name, table1_markdown,
                           table2_markdown)
@@ -78,7 +78,7 @@ def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
     out = Path(out)
     corpus = Path(base.corpus).name
     representations = ["phonetic"] + (["word"] if base.glove else [])
-    plan: list[tuple[tuple, str, str, TrainConfig, Path, str]] = []
+    plan: list[tuple[tuple[str, str, str], TrainConfig, Path, str]] = []
     for flag in [False] + ([True] if teacher else []):
         for rep in representations:
             for variant in VARIANTS:
@@ -87,11 +87,10 @@ def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
                 config = replace(base, teacher=flag, model=model)
                 run_dir = out / f"{'teacher' if flag else 'original'}_{rep}_{variant}"
                 metric = "symbol_accuracy" if rep == "phonetic" else "word_accuracy"
-                key = (variant, data_name(corpus, flag), rep)
-                plan.append((key, variant, f"{key[1]} / {rep}", config, run_dir, metric))
-    results = _run_cells([(c, d) for *_, c, d, _ in plan], progress, jobs, threads)
-    cells = {key: _cell(row, column, result, metric)
-             for (key, row, column, _, _, metric), result in zip(plan, results)}
+                plan.append(((variant, data_name(corpus, flag), rep), config, run_dir, metric))
+    results = _run_cells([(c, d) for _, c, d, _ in plan], progress, jobs, threads)
+    cells = {key: _cell(key[0], f"{key[1]} / {key[2]}", result, metric)
+             for (key, _, _, metric), result in zip(plan, results)}
     atomic_write_text(out / "table1.md", table1_markdown(corpus, cells))
     atomic_write_text(out / "table1.csv", cells_csv(list(cells.values())))
     return out / "table1.md"
