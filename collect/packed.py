@@ -30,6 +30,9 @@ MODALITIES: tuple[str, ...] = tuple(STREAM_DIMS)
 MAX_WORDS = 4
 VARIANT_FILES: dict[bool, str] = {False: "original.npz", True: "teacher.npz"}
 _STRING_FIELDS = ("labels", "sample_id", "action", "object_name", "object_shape", "object_color")
+# Optional per-row object properties (float [N]; absent in sets written before they existed):
+# the mass in kg and the softness in [0, 1] of the object, from the catalog.
+_PROPERTY_FIELDS = ("object_mass", "object_softness")
 
 
 class CorpusError(ValueError):
@@ -54,6 +57,8 @@ class PackedSet:
     au: np.ndarray | None = None
     sm: np.ndarray | None = None
     vi: np.ndarray | None = None
+    object_mass: np.ndarray | None = None
+    object_softness: np.ndarray | None = None
     phoneme_inventory: np.ndarray = dataclasses.field(
         default_factory=lambda: np.array(PHONEME_INVENTORY))
     format_version: int = FORMAT_VERSION
@@ -147,9 +152,10 @@ class PackedSet:
             raise CorpusError("phonemes must be padded with -1 after phoneme_lengths[i]")
         if self.words.ndim != 2 or self.words.shape[0] != n:
             raise CorpusError(f"words has shape {tuple(self.words.shape)}; expected [{n}, {MAX_WORDS}]")
-        for name in _STRING_FIELDS:
-            if getattr(self, name).shape != (n,):
-                raise CorpusError(f"{name} has shape {tuple(getattr(self, name).shape)}; expected [{n}]")
+        for name in _STRING_FIELDS + _PROPERTY_FIELDS:
+            value = getattr(self, name)
+            if value is not None and value.shape != (n,):
+                raise CorpusError(f"{name} has shape {tuple(value.shape)}; expected [{n}]")
         vocabulary = set(str(w) for w in self.vocabulary)
         unknown = sorted(set(str(w) for w in self.words.ravel() if w) - vocabulary)
         if unknown:
@@ -177,6 +183,9 @@ def write_packed(path: str | Path, packed: PackedSet) -> Path:
     }
     for name in _STRING_FIELDS:
         arrays[name] = getattr(packed, name).astype(str)
+    for name in _PROPERTY_FIELDS:
+        if getattr(packed, name) is not None:
+            arrays[name] = getattr(packed, name).astype(np.float32)
     for m in packed.modalities:
         arrays[m] = getattr(packed, m).astype(np.float32)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
@@ -212,7 +221,7 @@ def load_packed(corpus_dir: str | Path, teacher: bool = False) -> PackedSet:
         raise CorpusError(f"packed set {path} lacks array(s): {', '.join(missing)}")
     fields = {name: arrays[name] for name in required if name != "format_version"}
     fields["format_version"] = int(arrays["format_version"])
-    for m in MODALITIES:
+    for m in MODALITIES + _PROPERTY_FIELDS:
         fields[m] = arrays.get(m)
     packed = PackedSet(**fields)
     try:
@@ -329,11 +338,13 @@ def make_synthetic_corpus(corpus_dir: str | Path, n_samples: int, seed: int, max
     rows = []
     for i in range(n_samples):
         streams = _streams(world, int(actions[i]), int(objects[i]), int(lengths[i]), max_len, rng)
-        name, shape, color, _ = SYNTHETIC_OBJECTS[objects[i]]
+        name, shape, color, heavy = SYNTHETIC_OBJECTS[objects[i]]
         action = ACTIONS[actions[i]]
+        soft = "plush" in name or shape == "sponge"
         rows.append(dict(streams=streams, words=label_words(action, name), length=int(lengths[i]),
                          sample_id=f"{action}/{i}", action=action, object_name=name,
-                         object_shape=shape, object_color=color))
+                         object_shape=shape, object_color=color, object_mass=0.11 if heavy else 0.03,
+                         object_softness=0.85 if soft else 0.1))
     corpus_dir = Path(corpus_dir)
     original = _pack_rows(rows, max_len, max_phonemes, modalities)
     write_packed(packed_path(corpus_dir, teacher=False), original)
@@ -383,4 +394,6 @@ def _pack_rows(rows: list[dict], steps: int, max_phonemes: int,
         object_name=column("object_name"), object_shape=column("object_shape"),
         object_color=column("object_color"), vocabulary=vocabulary,
         au=streams.get("au"), sm=streams.get("sm"), vi=streams.get("vi"),
+        object_mass=column("object_mass").astype(np.float32),
+        object_softness=column("object_softness").astype(np.float32),
     )

@@ -40,7 +40,8 @@ def _sample_rows(sample_dirs: Sequence[Path], sm_key: str, with_vi: bool) -> lis
             streams=streams, words=list(manifest["words"]), length=int(feats["mfcc"].shape[0]),
             sample_id=f"{manifest['action']}/{manifest['sample_number']}", action=manifest["action"],
             object_name=manifest["object_name"], object_shape=obj.get("category", ""),
-            object_color=obj.get("color_word", "")))
+            object_color=obj.get("color_word", ""), object_mass=float(obj.get("mass", np.nan)),
+            object_softness=float(obj.get("softness", np.nan))))
     return rows
 
 
@@ -84,7 +85,9 @@ def pack_rows(rows: list[dict], vocabulary: Sequence[str]) -> PackedSet:
         labels=np.array([" ".join(r["words"]) for r in rows]), sample_id=col("sample_id"),
         action=col("action"), object_name=col("object_name"), object_shape=col("object_shape"),
         object_color=col("object_color"), vocabulary=np.array(vocab),
-        au=streams.get("au"), sm=streams.get("sm"), vi=streams.get("vi"))
+        au=streams.get("au"), sm=streams.get("sm"), vi=streams.get("vi"),
+        object_mass=col("object_mass").astype(np.float32),
+        object_softness=col("object_softness").astype(np.float32))
 
 
 def pack_corpus(corpus: Path | str, corpus_seed: int, vocabulary: Sequence[str], sm_key: str = "sm",

@@ -1,4 +1,4 @@
-"""Command line of the trainer: ``python -m model {train,table1,table2,figures,synth}``.
+"""Command line of the trainer: ``python -m model {train,table1,table2,probe,figures,synth}``.
 
 Bad input (missing corpus, unknown modality, a corpus lacking a modality, a malformed GloVe
 file, ...) prints one line on stderr and exits with code 2.
@@ -11,14 +11,16 @@ import sys
 from pathlib import Path
 
 from collect.packed import CorpusError, make_synthetic_corpus
-from model.config import ModelConfig, TrainConfig, parse_modalities
+from model.config import DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
+from model.input_norm import INPUT_NORMS
 
 PROG = "nico-model"
 TRAIN_DEFAULTS = {"model": "amtrnn", "modalities": "au,sm,vi", "representation": "phonetic",
                   "loss": None, "glove": None, "teacher": False, "splits": 10, "epochs": 500,
-                  "patience": 150, "seed": 0, "checkpoint_every": 10}
+                  "patience": 150, "seed": 0, "checkpoint_every": 10,
+                  "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -37,6 +39,12 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=int, default=None,
                    help="torch CPU threads (default: torch's choice; use 1 on a busy machine)")
+    p.add_argument("--input-norm", choices=INPUT_NORMS, default=None,
+                   help="standard: every input dimension standardised by its training split's "
+                   f"mean and std (default); none: the raw streams (default {ModelConfig.input_norm})")
+    p.add_argument("--decoder-start", choices=DECODER_STARTS, default=None,
+                   help="lead: y0 = tanh(z0) and one step before the first output; reference: the "
+                   f"authors' code, y0 = 0, first step = first output (default {ModelConfig.decoder_start})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,6 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
                            "threads (default: the cores shared out); default 1")
         if name == "table1":
             table.add_argument("--glove", default=None, help="GloVe file: adds the word columns")
+
+    probe = sub.add_parser("probe", help="linear probes: what each packed stream carries")
+    probe.add_argument("--corpus", required=True, help="corpus directory holding packed/*.npz")
+    probe.add_argument("--out", default=None, help="folder for probe.md and probe.csv "
+                       "(default runs/probe)")
 
     figures = sub.add_parser("figures", help="figures of a finished run")
     figures.add_argument("run_dir")
@@ -106,12 +119,15 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
         old = TrainConfig.load(out / "config.json")
         stored = dict(old.to_dict(), **{
             "model": old.model.variant, "modalities": ",".join(old.model.modalities),
-            "representation": old.model.representation, "loss": old.model.loss})
+            "representation": old.model.representation, "loss": old.model.loss,
+            "input_norm": old.model.input_norm, "decoder_start": old.model.decoder_start})
     representation = _value(args, "representation", stored)
     loss = _value(args, "loss", stored) or ("ce" if representation == "phonetic" else "mse")
     model = ModelConfig(variant=_value(args, "model", stored),
                         modalities=parse_modalities(_value(args, "modalities", stored)),
-                        representation=representation, loss=loss)
+                        representation=representation, loss=loss,
+                        input_norm=_value(args, "input_norm", stored),
+                        decoder_start=_value(args, "decoder_start", stored))
     glove = _value(args, "glove", stored)
     config = TrainConfig(corpus=corpus, teacher=bool(_value(args, "teacher", stored)),
                          glove=None if glove is None else str(Path(glove).resolve()),
@@ -130,7 +146,9 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
 
 def _table_config(args: argparse.Namespace) -> TrainConfig:
     glove = getattr(args, "glove", None)
-    return TrainConfig(corpus=str(Path(args.corpus).resolve()),
+    model = ModelConfig(input_norm=args.input_norm or TRAIN_DEFAULTS["input_norm"],
+                        decoder_start=args.decoder_start or TRAIN_DEFAULTS["decoder_start"])
+    return TrainConfig(corpus=str(Path(args.corpus).resolve()), model=model,
                        glove=None if glove is None else str(Path(glove).resolve()),
                        splits=args.splits or TRAIN_DEFAULTS["splits"],
                        seed=TRAIN_DEFAULTS["seed"] if args.seed is None else args.seed,
@@ -155,6 +173,8 @@ def run(args: argparse.Namespace) -> int:
                                      teacher_variants=args.teacher_variants)
         print(f"wrote synthetic corpus {path} ({args.samples} samples, seed {args.seed})")
         return 0
+    if args.command == "probe":
+        return _probe(args)
     if args.command == "figures":
         from model.figures import make_figures
 
@@ -171,9 +191,14 @@ def run(args: argparse.Namespace) -> int:
         from model.protocol import train_run
 
         config, out = train_config(args)
+        from model.ceilings import ceilings_line
+
         result = train_run(config, out, resume=args.resume, progress=not args.no_progress)
         for metric, (mean, se) in result.summary.items():
             print(f"{metric}: {mean:.3f} ± {se:.3f} % ({len(result.per_split)} splits)")
+        print(f"epochs run per split: {' '.join(map(str, result.epochs))} "
+              f"(best at {' '.join(map(str, result.best_epochs))})")
+        print(ceilings_line(result.ceilings))
         print(f"run directory: {out}")
         return 0
     from model.experiments import run_table1, run_table2
@@ -190,6 +215,24 @@ def run(args: argparse.Namespace) -> int:
                           jobs=args.jobs, threads=args.threads)
     print(path.read_text(), end="")
     print(f"written: {path} and {path.with_suffix('.csv')}")
+    return 0
+
+
+def _probe(args: argparse.Namespace) -> int:
+    from collect.packed import load_packed
+    from model.checkpoint import atomic_write_text
+    from model.probe import probe_corpus, probe_csv, probe_markdown
+
+    packed = load_packed(args.corpus)
+    results = probe_corpus(packed)
+    out = Path(args.out) if args.out else Path("runs") / "probe"
+    title = (f"Linear probes of {Path(args.corpus).name} ({packed.n_pairs} rows): test accuracy % "
+             "of each stream, time-pooled (mean, std)")
+    text = probe_markdown(results, title)
+    atomic_write_text(out / "probe.md", text)
+    atomic_write_text(out / "probe.csv", probe_csv(results))
+    print(text, end="")
+    print(f"written: {out / 'probe.md'} and {out / 'probe.csv'}")
     return 0
 
 

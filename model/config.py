@@ -16,9 +16,13 @@ from collect.packed import MODALITIES, STREAM_DIMS
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
 from model.fused import IMPLEMENTATIONS
+from model.input_norm import INPUT_NORMS
 
 REPRESENTATIONS: tuple[str, ...] = ("phonetic", "word")
 LOSSES: tuple[str, ...] = ("ce", "mse")
+# How the decoder starts: "lead" (y0 = tanh(z0), decoder_lead steps before the first output)
+# or "reference" (the authors' code: y0 = 0, the first step is the first output).
+DECODER_STARTS: tuple[str, ...] = ("lead", "reference")
 
 
 def parse_modalities(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
@@ -51,6 +55,8 @@ class ModelConfig:
     decoder_tau0: tuple[float, float, float] = (2.0, 5.0, 50.0)
     csc: int = 12
     decoder_lead: int = 1
+    decoder_start: str = "lead"
+    input_norm: str = "standard"
     impl: str = "fused"
 
     def __post_init__(self) -> None:
@@ -75,6 +81,12 @@ class ModelConfig:
                              f"{', '.join(IMPLEMENTATIONS)}")
         if self.csc > self.encoder_hidden[1] or self.csc > self.decoder_hidden[1]:
             raise ModelError(f"csc ({self.csc}) cannot exceed the Cs layer sizes")
+        if self.decoder_start not in DECODER_STARTS:
+            raise ModelError(f"unknown decoder start {self.decoder_start!r}; allowed: "
+                             f"{', '.join(DECODER_STARTS)}")
+        if self.input_norm not in INPUT_NORMS:
+            raise ModelError(f"unknown input normalisation {self.input_norm!r}; allowed: "
+                             f"{', '.join(INPUT_NORMS)}")
         if self.decoder_lead < 0:
             raise ModelError(f"decoder_lead must be >= 0, got {self.decoder_lead}")
         if self.output_dim < 1 or self.output_steps < 1:

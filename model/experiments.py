@@ -18,13 +18,15 @@ from pathlib import Path
 
 import torch
 
+from collect.packed import load_packed
+from model.ceilings import ceilings_line, label_ceilings
 from model.checkpoint import atomic_write_text
 from model.config import TrainConfig
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
 from model.protocol import RunResult, train_run
-from model.tables import (TABLE2_BLOCKS, Cell, cells_csv, data_name, table1_markdown,
-                          table2_markdown)
+from model.tables import (TABLE2_BLOCKS, Cell, cells_csv, data_name, details_markdown,
+                          table1_markdown, table2_markdown)
 
 
 def _run(config: TrainConfig, run_dir: Path, progress: bool) -> RunResult:
@@ -70,6 +72,12 @@ def _cell(row: str, column: str, result: RunResult, metric: str) -> Cell:
     return Cell(row, column, mean, se, len(result.per_split), metric)
 
 
+def _details(base: TrainConfig, names: list[str], results: list[RunResult]) -> str:
+    """The per-slot metrics of every cell and the corpus's label ceilings, as Markdown."""
+    ceilings = ceilings_line(label_ceilings(load_packed(base.corpus)))
+    return "\n" + details_markdown({n: r.summary for n, r in zip(names, results)}, ceilings)
+
+
 def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
                progress: bool = True, jobs: int = 1, threads: int | None = None) -> Path:
     """Train CTRNN, MTRNN and AMTRNN on the phonetic (and, with ``base.glove``, word)
@@ -91,7 +99,8 @@ def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
     results = _run_cells([(c, d) for _, c, d, _ in plan], progress, jobs, threads)
     cells = {key: _cell(key[0], f"{key[1]} / {key[2]}", result, metric)
              for (key, _, _, metric), result in zip(plan, results)}
-    atomic_write_text(out / "table1.md", table1_markdown(corpus, cells))
+    details = _details(base, [d.name for _, _, d, _ in plan], results)
+    atomic_write_text(out / "table1.md", table1_markdown(corpus, cells) + details)
     atomic_write_text(out / "table1.csv", cells_csv(list(cells.values())))
     return out / "table1.md"
 
@@ -112,6 +121,7 @@ def run_table2(base: TrainConfig, out: str | Path, teacher: bool = False,
     results = _run_cells([(c, d) for _, c, d in plan], progress, jobs, threads)
     cells = {key: _cell(key[0], key[1], result, "symbol_accuracy")
              for (key, _, _), result in zip(plan, results)}
-    atomic_write_text(out / "table2.md", table2_markdown(corpus, cells))
+    details = _details(base, [d.name for _, _, d in plan], results)
+    atomic_write_text(out / "table2.md", table2_markdown(corpus, cells) + details)
     atomic_write_text(out / "table2.csv", cells_csv(list(cells.values())))
     return out / "table2.md"

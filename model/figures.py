@@ -119,7 +119,7 @@ def plot_sample(model: GroundingModel, coding: OutputCoding, packed: PackedSet, 
     csc_out = model.assemble(model.encode(streams, lengths))
     steps = model.config.output_steps
     dec_states = model.decode(csc_out, steps, all_states=True)[0, 0]  # [lead+steps, H]
-    lead = model.config.decoder_lead
+    lead = model.decoder_lead_steps
     produced = coding.predict(dec_states[lead:, :model.config.output_dim][None])[0].numpy()
     target = target_sequences(coding, packed.subset(np.array([row])))[0]
     taus = model.timescales()

@@ -9,8 +9,15 @@
   states zero except its Csc units, whose initial z is the cell assembly (and y0 = tanh(z0));
   its IO units' internal states at every step are the output (logits for the phonetic
   symbols). IO does not hear Cs, so the context reaches IO one step late (through Cf): the
-  first IO state is the same for every input. The decoder therefore runs
-  ``decoder_lead`` (default 1) steps before its first output step.
+  first IO state is the same for every input. With ``decoder_start="lead"`` (default) the
+  decoder therefore runs ``decoder_lead`` (default 1) steps before its first output step;
+  ``decoder_start="reference"`` is the authors' code: initial activations y0 = 0 (z0 as
+  above) and the first step is the first output, so the first two outputs cannot depend
+  on the input (IO hears the context only through Cf, which hears it one step late).
+- input standardisation (``input_norm="standard"``, default): each member's streams are
+  shifted and scaled per dimension by its training rows' statistics (buffers
+  ``input_mean_<m>`` and ``input_scale_<m>``, set by :meth:`set_input_statistics`;
+  see ``model.input_norm``).
 
 All modalities' encoders of all members run as one fused recurrence: each network is padded
 to a common layout [IO_max, Cf_max, Cs_max] (padding units have zero weights, zero input and
@@ -63,7 +70,33 @@ class GroundingModel(nn.Module):
         self.assembly_b = nn.Parameter(torch.zeros(len(self.seeds), config.csc))
         self.decoder = CTRNNStack(config.decoder_sizes(), config.decoder_tau0, config.variant,
                                   generators)
+        for m in config.modalities:  # identity until set_input_statistics
+            dim = config.encoder_sizes(m)[0]
+            self.register_buffer(f"input_mean_{m}", torch.zeros(len(self.seeds), dim))
+            self.register_buffer(f"input_scale_{m}", torch.ones(len(self.seeds), dim))
         self._build_layout()
+
+    # ------------------------------------------------------------------ input standardisation
+    @property
+    def member_buffer_names(self) -> tuple[str, ...]:
+        """Buffers with one row per member (sliced with the parameters for member subsets)."""
+        return tuple(f"input_{kind}_{m}" for m in self.config.modalities
+                     for kind in ("mean", "scale"))
+
+    def set_input_statistics(self, stats: dict) -> None:
+        """Set each modality's per-member mean and standard deviation ([E, d] arrays)."""
+        with torch.no_grad():
+            for m in self.config.modalities:
+                mean, std = stats[m]
+                getattr(self, f"input_mean_{m}").copy_(torch.as_tensor(mean))
+                getattr(self, f"input_scale_{m}").copy_(1.0 / torch.as_tensor(std))
+
+    def _standardise(self, modality: str, x: torch.Tensor) -> torch.Tensor:
+        if self.config.input_norm == "none":
+            return x
+        mean = getattr(self, f"input_mean_{modality}")[:, None, None, :]
+        scale = getattr(self, f"input_scale_{modality}")[:, None, None, :]
+        return (x - mean) * scale
 
     # ------------------------------------------------------------------ padded encoder layout
     def _build_layout(self) -> None:
@@ -108,7 +141,7 @@ class GroundingModel(nn.Module):
         E, B, T, _ = first.shape
         X = first.new_zeros(T, E, len(self.encoders), B, self.io_width)
         for i, m in enumerate(self.encoders):
-            x = streams[m]
+            x = self._standardise(m, streams[m])
             X[:, :, i, :, :x.shape[-1]] = x.permute(2, 0, 1, 3)
         return X.reshape(T, E * len(self.encoders), B, self.io_width)
 
@@ -141,16 +174,28 @@ class GroundingModel(nn.Module):
         flat = csc_in.permute(0, 2, 1, 3).reshape(E, B, M * csc)
         return torch.baddbmm(self.assembly_b[:, None, :], flat, self.assembly_W)
 
+    @property
+    def decoder_lead_steps(self) -> int:
+        """Decoder steps before the first output (0 with the reference start)."""
+        return self.config.decoder_lead if self.config.decoder_start == "lead" else 0
+
     def decode(self, csc_out: torch.Tensor, steps: int, all_states: bool = False) -> torch.Tensor:
         """Decoder IO states [E, B, steps, D] from the Csc initial state [E, B, csc]
         (or, with ``all_states``, every unit's z [E, B, lead + steps, H], lead steps first)."""
         E, B, csc = csc_out.shape
         a, c, V = self.decoder.coefficients()
+        cb = c * self.decoder.b
         H = self.decoder.n_units
-        lead = self.config.decoder_lead
+        lead = self.decoder_lead_steps
         z0 = torch.cat([csc_out.new_zeros(E, B, H - csc), csc_out], dim=-1)
-        Z = recurrence(None, None, c * self.decoder.b, a, V, z0, steps=lead + steps,
-                       impl=self.config.impl).permute(1, 2, 0, 3)
+        if self.config.decoder_start == "lead":
+            Z = recurrence(None, None, cb, a, V, z0, steps=lead + steps, impl=self.config.impl)
+        else:  # y0 = 0: the first step hears no activation, only the leak and the bias
+            z1 = a[:, None, :] * z0 + cb[:, None, :]
+            rest = [recurrence(None, None, cb, a, V, z1, steps=steps - 1, impl=self.config.impl)] \
+                if steps > 1 else []
+            Z = torch.cat([z1[None], *rest])
+        Z = Z.permute(1, 2, 0, 3)
         return Z if all_states else Z[:, :, lead:, :self.config.output_dim]
 
     def forward(self, streams: dict[str, torch.Tensor], lengths: torch.Tensor,

@@ -11,6 +11,11 @@ after a target's own length are not scored):
   (punctuation belongs to no word); it counts as correct when every one of its phonemes is
   produced at its position. Word representation: the share of real word positions whose
   nearest vocabulary vector is the target word (the symbol accuracy).
+- per slot of the holo-phrase (action first, then the object's words): ``verb_accuracy``,
+  the share of utterances whose first word is produced entirely correctly, and
+  ``object_accuracy``, the share of the words after it (the object's colour, characteristic
+  and noun) produced entirely correctly: a learner that grounds only the verbs scores high
+  on the first and near chance on the second.
 """
 from __future__ import annotations
 
@@ -63,12 +68,30 @@ def word_accuracy(predicted: np.ndarray, target: np.ndarray, separator: int | No
     return correct / total if total else float("nan")
 
 
+def slot_accuracies(predicted: np.ndarray, target: np.ndarray, separator: int | None,
+                    ignored: tuple[int, ...] = ()) -> tuple[float, float]:
+    """(verb accuracy, object-word accuracy): the first word of each utterance, and the
+    words after it, each counted correct when produced entirely at its positions."""
+    verbs = verb_hits = words = word_hits = 0
+    for row, spans in enumerate(word_spans(target, separator, ignored)):
+        for k, (start, stop) in enumerate(spans):
+            hit = bool(np.all(predicted[row, start:stop] == target[row, start:stop]))
+            if k == 0:
+                verbs, verb_hits = verbs + 1, verb_hits + hit
+            else:
+                words, word_hits = words + 1, word_hits + hit
+    return (verb_hits / verbs if verbs else float("nan"),
+            word_hits / words if words else float("nan"))
+
+
 def evaluate(predicted: np.ndarray, target: np.ndarray, separator: int | None,
              ignored: tuple[int, ...] = ()) -> dict[str, float]:
-    """All three metrics (as fractions in [0, 1])."""
+    """All metrics (as fractions in [0, 1])."""
+    verb, obj = slot_accuracies(predicted, target, separator, ignored)
     return {"symbol_accuracy": symbol_accuracy(predicted, target),
             "exact_match": exact_match(predicted, target),
-            "word_accuracy": word_accuracy(predicted, target, separator, ignored)}
+            "word_accuracy": word_accuracy(predicted, target, separator, ignored),
+            "verb_accuracy": verb, "object_accuracy": obj}
 
 
 def mean_se(values: list[float]) -> tuple[float, float]:

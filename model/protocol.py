@@ -34,14 +34,17 @@ from collect.packed import PackedSet, load_packed
 from model.checkpoint import atomic_write_text, load_state, save_state
 from model.config import ModelConfig, TrainConfig
 from model.data import TensorCorpus
+from model.ceilings import label_ceilings
 from model.errors import ModelError
 from model.grounding import GroundingModel
+from model.input_norm import member_statistics
 from model.metrics import mean_se
 from model.splits import Split, make_split
 from model.targets import OutputCoding, make_coding, target_sequences
 from model.training import EnsembleTrainer
 
-METRICS: tuple[str, ...] = ("symbol_accuracy", "exact_match", "word_accuracy")
+METRICS: tuple[str, ...] = ("symbol_accuracy", "verb_accuracy", "object_accuracy",
+                            "word_accuracy", "exact_match")
 CHECKPOINT_FORMAT = 1
 
 
@@ -54,17 +57,21 @@ class RunResult:
     summary: dict[str, tuple[float, float]]
     epochs: list[int]
     best_epochs: list[int]
+    ceilings: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"per_split": self.per_split, "epochs": self.epochs,
                 "best_epochs": self.best_epochs,
-                "summary_percent": {k: {"mean": m, "se": s} for k, (m, s) in self.summary.items()}}
+                "summary_percent": {k: {"mean": m, "se": s} for k, (m, s) in self.summary.items()},
+                "label_ceilings_percent": {k: 100.0 * v for k, v in self.ceilings.items()}}
 
     @classmethod
     def load(cls, run_dir: Path) -> RunResult:
         data = json.loads((run_dir / "results.json").read_text())
         summary = {k: (v["mean"], v["se"]) for k, v in data["summary_percent"].items()}
-        return cls(run_dir, data["per_split"], summary, data["epochs"], data["best_epochs"])
+        ceilings = {k: v / 100.0 for k, v in data.get("label_ceilings_percent", {}).items()}
+        return cls(run_dir, data["per_split"], summary, data["epochs"], data["best_epochs"],
+                   ceilings)
 
 
 def prepare(config: TrainConfig) -> tuple[PackedSet, OutputCoding, np.ndarray, ModelConfig]:
@@ -138,6 +145,9 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
 
     corpus = TensorCorpus(packed, model_config.modalities, targets)
     model = GroundingModel(model_config, seeds)
+    model.set_input_statistics(member_statistics(
+        {m: packed.stream(m) for m in model_config.modalities}, packed.lengths,
+        [s.train for s in splits]))
     trainer = EnsembleTrainer(model, coding, corpus, model_config.loss, config.learning_rate,
                               config.rms_rho, config.rms_eps, config.batch_size,
                               eval_batch=config.batch_size)
@@ -192,7 +202,8 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
     bar.close()
     _save_checkpoint(checkpoint_path, epoch, model, trainer, best, state)
     model.load_state_dict(best)
-    return _finish(run_dir, config, model_config, model, trainer, splits, state, epoch, log)
+    return _finish(run_dir, config, model_config, model, trainer, splits, state, epoch, log,
+                   label_ceilings(packed))
 
 
 def _mean(values: np.ndarray) -> float:
@@ -272,7 +283,7 @@ def _restore(checkpoint: dict, model: GroundingModel, trainer: EnsembleTrainer,
 
 def _finish(run_dir: Path, config: TrainConfig, model_config: ModelConfig, model: GroundingModel,
             trainer: EnsembleTrainer, splits: list[Split], state: _State, epoch: int,
-            log: _RunLog) -> RunResult:
+            log: _RunLog, ceilings: dict[str, float]) -> RunResult:
     per_split = trainer.evaluate([s.test for s in splits])
     for k, split in enumerate(splits):
         folder = run_dir / f"split_{k:02d}"
@@ -283,7 +294,7 @@ def _finish(run_dir: Path, config: TrainConfig, model_config: ModelConfig, model
     summary = {m: mean_se([100.0 * r[m] for r in per_split]) for m in METRICS}
     losses = np.array(state.history["train_loss"], dtype=float).reshape(-1, len(splits))
     epochs_run = np.isfinite(losses).sum(0).astype(int).tolist()
-    result = RunResult(run_dir, per_split, summary, epochs_run, state.best_epoch.tolist())
+    result = RunResult(run_dir, per_split, summary, epochs_run, state.best_epoch.tolist(), ceilings)
     atomic_write_text(run_dir / "results.json", json.dumps(result.to_dict(), indent=2) + "\n")
     for m, (mean, se) in summary.items():
         log.write(f"test {m}: {mean:.3f} ± {se:.3f} % over {len(splits)} splits (epoch {epoch})")

@@ -92,6 +92,27 @@ def table2_markdown(corpus: str, cells: dict[tuple[str, str], Cell]) -> str:
     return "\n".join(lines) + "\n"
 
 
+DETAIL_METRICS: dict[str, str] = {
+    "symbol_accuracy": "phoneme", "verb_accuracy": "verb", "object_accuracy": "object words",
+    "word_accuracy": "all words", "exact_match": "exact match"}
+
+
+def details_markdown(summaries: dict[str, dict[str, tuple[float, float]]],
+                     ceilings_text: str = "") -> str:
+    """Per cell (keyed by its name), every metric's mean ± SE (%): the verb and object-word
+    slots beside phoneme accuracy, so a reader sees whether the objects were grounded."""
+    lines = ["Per-slot test metrics (%): verb = the first word, object words = the words after it "
+             "(each correct when every phoneme is).", "",
+             "| cell | " + " | ".join(DETAIL_METRICS.values()) + " |",
+             "|---|" + "---|" * len(DETAIL_METRICS)]
+    for name, summary in summaries.items():
+        values = [format_mean_se(*summary[m]) if m in summary else MISSING for m in DETAIL_METRICS]
+        lines.append(f"| {name} | " + " | ".join(values) + " |")
+    if ceilings_text:
+        lines += ["", ceilings_text]
+    return "\n".join(lines) + "\n"
+
+
 def cells_csv(cells: list[Cell]) -> str:
     """All cells as CSV: row, column, metric, mean, se, n, formatted."""
     out = io.StringIO()

@@ -39,8 +39,10 @@ class EnsembleTrainer:
         if len(members) == self.n_members:
             return self.model(batch.streams, batch.lengths, steps)
         idx = torch.tensor(members)
-        params = {name: p[idx] for name, p in self.model.named_parameters()}
-        return functional_call(self.model, params, (batch.streams, batch.lengths), {"steps": steps})
+        tensors = {name: p[idx] for name, p in self.model.named_parameters()}
+        buffers = dict(self.model.named_buffers())
+        tensors.update({name: buffers[name][idx] for name in self.model.member_buffer_names})
+        return functional_call(self.model, tensors, (batch.streams, batch.lengths), {"steps": steps})
 
     def train_epoch(self, train_rows: list[np.ndarray], seeds: list[int], epoch: int,
                     training: np.ndarray) -> np.ndarray:

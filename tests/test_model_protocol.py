@@ -136,7 +136,10 @@ def test_run_directory_contents_and_early_stopping(corpus, tmp_path):
     assert all(e < 30 for e in result.epochs)  # patience 1 stops early
     assert all(b <= e for b, e in zip(result.best_epochs, result.epochs))
     data = json.loads((run / "results.json").read_text())
-    assert set(data["summary_percent"]) == {"symbol_accuracy", "exact_match", "word_accuracy"}
+    assert set(data["summary_percent"]) == {"symbol_accuracy", "exact_match", "word_accuracy",
+                                            "verb_accuracy", "object_accuracy"}
+    assert set(data["label_ceilings_percent"]) == {"nothing", "verb", "verb + colour", "verb + noun",
+                                                   "verb + object"}
     model, coding = load_member(run, 1)
     assert model.config.variant == "mtrnn" and coding.representation == "phonetic"
     assert 0.0 <= result.per_split[0]["symbol_accuracy"] <= 1.0

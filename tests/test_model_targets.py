@@ -7,7 +7,8 @@ import torch
 
 from collect.language import PHONEME_INDEX
 from model.errors import ModelError
-from model.metrics import evaluate, exact_match, mean_se, symbol_accuracy, word_accuracy
+from model.metrics import (evaluate, exact_match, mean_se, slot_accuracies, symbol_accuracy,
+                           word_accuracy)
 from model.targets import GloveError, load_glove, phonetic_coding, word_coding
 
 
@@ -86,9 +87,29 @@ def test_metrics_count_real_positions_words_and_utterances():
     # words: [1 2] [3 4] | [5] [6] -> the second word of row 0 is wrong
     assert word_accuracy(predicted, target, coding.separator, coding.ignored) == 0.75
     assert evaluate(target.clip(0), target, coding.separator, coding.ignored) == {
-        "symbol_accuracy": 1.0, "exact_match": 1.0, "word_accuracy": 1.0}
+        "symbol_accuracy": 1.0, "exact_match": 1.0, "word_accuracy": 1.0,
+        "verb_accuracy": 1.0, "object_accuracy": 1.0}
     # word representation: one symbol per word
     assert word_accuracy(np.array([[1, 2, 0]]), np.array([[1, 3, -1]]), None) == 0.5
+
+
+def test_per_slot_metrics_separate_the_verb_from_the_object_words():
+    sil, dot = PHONEME_INDEX["SIL"], PHONEME_INDEX["."]
+    coding = phonetic_coding()
+    # "verb adj noun ." x 3 rows: row 0 all right; row 1 verb wrong; row 2 noun wrong
+    target = np.array([[1, 2, sil, 3, sil, 4, 5, dot]] * 3)
+    predicted = target.copy()
+    predicted[1, 1] = 9
+    predicted[2, 6] = 9
+    verb, obj = slot_accuracies(predicted, target, coding.separator, coding.ignored)
+    assert verb == pytest.approx(2 / 3)
+    assert obj == pytest.approx(5 / 6)
+    # a learner that gets only the verbs right: verb 100 %, object words 0 %
+    verbs_only = target.copy()
+    verbs_only[:, 3:7] = 9
+    assert slot_accuracies(verbs_only, target, coding.separator, coding.ignored) == (1.0, 0.0)
+    # word representation: slot 0 is the verb
+    assert slot_accuracies(np.array([[1, 2, 7]]), np.array([[1, 2, 3]]), None) == (1.0, 0.5)
 
 
 def test_mean_and_standard_error():
