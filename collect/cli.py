@@ -1,8 +1,9 @@
 """Command line of the corpus collector (``python -m collect``, ``nico-collect``).
 
-    run     record a corpus (EMIL v1 size by default: 30 objects x 4 actions x 2 trials)
-    verify  check a corpus against EMIL's integrity rules and ours; exit 1 listing failures
-    info    what a corpus holds and how it was made
+    run       record a corpus (EMIL v1 size by default: 30 objects x 4 actions x 2 trials)
+    features  (re)compute a recorded corpus's visual features with other settings
+    verify    check a corpus against EMIL's integrity rules and ours; exit 1 listing failures
+    info      what a corpus holds and how it was made
 
 Bad input gets one line on stderr and exit code 2 before any work starts.
 """
@@ -12,6 +13,8 @@ import argparse
 import sys
 import warnings
 from pathlib import Path
+
+from collect.corpus import DEFAULT_VGG_PRECISION, DEFAULT_VGG_SIZE, DEFAULT_VGG_VIEW
 
 PRESETS = {
     # a few samples at low resolution for CI and smoke tests (about 1-2 minutes on 2 cores)
@@ -32,7 +35,6 @@ class _Parser(argparse.ArgumentParser):
 
 def _run(args: argparse.Namespace) -> int:
     from collect.corpus import PlanError, make_plan
-    from collect.runner import run_corpus
 
     preset = PRESETS.get(args.preset, {}) if args.preset else {}
     pick = lambda name, default: getattr(args, name) if getattr(args, name) is not None else \
@@ -42,14 +44,50 @@ def _run(args: argparse.Namespace) -> int:
             args.out, objects=pick("objects", "all"), actions=pick("actions", "all"), trials=pick("trials", 2),
             seed=args.seed, workers=args.workers, resolution=pick("resolution", "192x144"), renderer=args.renderer,
             teacher=args.teacher, teacher_camera=args.teacher_camera, features=args.features,
-            vgg_weights=args.vgg_weights, vgg_size=pick("vgg_size", 64), png_frames=args.png_frames,
+            vgg_weights=args.vgg_weights, vgg_size=pick("vgg_size", DEFAULT_VGG_SIZE),
+            vgg_view=args.vgg_view, vgg_precision=args.vgg_precision, png_frames=args.png_frames,
             plots=args.plots, packed_sm=args.packed_sm)
     except PlanError as exc:
         return _error(str(exc))
-    if args.features and args.vgg_weights == "auto" and plan.vgg_weights == "random":
+    return _execute(plan, args)
+
+
+def _features(args: argparse.Namespace) -> int:
+    """Re-derive the visual features of a recorded corpus with the settings given."""
+    from collect.corpus import PlanError, is_corpus, make_plan, read_settings
+
+    out = Path(args.corpus)
+    if not out.is_dir() or not is_corpus(out):
+        return _error(f"{out}: not a corpus folder (no .collect/settings.json)")
+    try:
+        s = read_settings(out)
+        plan = make_plan(
+            out, objects=",".join(s["objects"]), actions=",".join(s["actions"]), trials=s["trials"],
+            seed=s["seed"], workers=args.workers, resolution=f"{s['width']}x{s['height']}",
+            renderer=s["renderer"], teacher=s["teacher_data"], teacher_camera=s["teacher_camera"],
+            features=True, vgg_weights=args.vgg_weights, vgg_size=args.vgg_size, vgg_view=args.vgg_view,
+            vgg_precision=args.vgg_precision, png_frames=s["png_frames"], packed_sm=s["packed_sm"],
+            vision_change=True)
+    except PlanError as exc:
+        return _error(str(exc))
+    return _execute(plan, args)
+
+
+def _execute(plan, args: argparse.Namespace) -> int:
+    from collect.corpus import PlanError
+    from collect.runner import run_corpus
+
+    if plan.features and args.vgg_weights == "auto" and plan.vgg_weights == "random":
+        from collect.vision_features import imagenet_cache_path
+
         print("warning: ImageNet VGG16 weights are not cached; visual features use random VGG16 weights "
-              "(seed 0); recorded in the manifest", file=sys.stderr)
+              f"(seed 0), recorded in the manifest; for the real ones run with --vgg-weights imagenet where "
+              f"the network allows (it downloads them), or put torchvision's file at {imagenet_cache_path()}",
+              file=sys.stderr)
     n = len(plan.jobs())
+    if plan.features:
+        print(f"visual features: VGG16 fc6 of the {plan.vgg_view} view at {plan.vgg_size} px in "
+              f"{plan.vgg_precision}, PCA to 19 dims", file=sys.stderr)
     print(f"corpus {plan.out}: {n} samples ({len(plan.objects)} objects x {len(plan.actions)} actions x "
           f"{plan.trials} trials) at {plan.width}x{plan.height} ({plan.renderer}), {plan.workers} workers",
           file=sys.stderr)
@@ -97,6 +135,22 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _vision_options(p: argparse.ArgumentParser, size_default: int | None) -> None:
+    from collect.vision_views import VIEWS
+
+    p.add_argument("--vgg-weights", default="auto",
+                   help="auto (imagenet if cached, else random with a warning; never downloads), imagenet "
+                        "(downloaded into the torch hub cache if missing), random, or a state-dict file "
+                        "(default %(default)s)")
+    p.add_argument("--vgg-size", type=int, default=size_default,
+                   help=f"VGG16 input size in px, >= 32 (default {DEFAULT_VGG_SIZE})")
+    p.add_argument("--vgg-view", default=DEFAULT_VGG_VIEW, choices=VIEWS,
+                   help="what VGG16 sees of the right eye: full frame, EMIL's table crop, or a square that "
+                        "follows the object's ground-truth box (simulator knowledge; default %(default)s)")
+    p.add_argument("--vgg-precision", default=DEFAULT_VGG_PRECISION, choices=("auto", "fp32", "bf16"),
+                   help="auto: bf16 where the CPU has AMX/AVX512-BF16, else fp32 (default %(default)s)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m collect", description=__doc__,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -119,16 +173,20 @@ def build_parser() -> argparse.ArgumentParser:
                      help="render the caregiver's camera into teacher_cam_vision_full.mp4 (default: as --teacher)")
     run.add_argument("--features", action=argparse.BooleanOptionalAction, default=True,
                      help="VGG16 fc6 -> PCA 19 visual features 'vi' (default on)")
-    run.add_argument("--vgg-weights", default="auto",
-                     help="auto (imagenet if cached, else random with a warning), imagenet, random, or a state-dict file")
-    run.add_argument("--vgg-size", type=int, help="VGG16 input size in px, >= 32 (default 64: about 18 ms per "
-                     "frame on one CPU core, vs 240 ms at VGG's native 224)")
+    _vision_options(run, size_default=None)
     run.add_argument("--packed-sm", default="sm", help="sensorimotor stream of the packed sets: sm (default) or "
                      "sm_smooth3/5/7/9")
     run.add_argument("--png-frames", action="store_true", help="also write raw camera1/ camera2/ PNG frames")
     run.add_argument("--plots", action="store_true", help="write overview figures into <out>/plots/")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
+    feat = sub.add_parser("features", help="(re)compute the visual features of a recorded corpus with other "
+                          "settings (fc6 cached per setting; PCA, vi, packed sets and manifest redone)")
+    feat.add_argument("corpus")
+    _vision_options(feat, size_default=DEFAULT_VGG_SIZE)
+    feat.add_argument("--workers", type=int, help="worker processes for fc6 (default: all cores)")
+    feat.add_argument("--quiet", action="store_true", help="no progress bar")
+    feat.set_defaults(func=_features)
     ver = sub.add_parser("verify", help="check every sample and the corpus; exit 1 listing each failure")
     ver.add_argument("corpus")
     ver.add_argument("--fast", action="store_true", help="count video frames from the container, not by decoding")

@@ -34,11 +34,16 @@ DEFAULT_TRIALS = 2
 DEFAULT_SEED = 0
 DEFAULT_RESOLUTION = (192, 144)
 DEFAULT_VGG_SIZE = 64
+DEFAULT_VGG_VIEW = "object"
+DEFAULT_VGG_PRECISION = "auto"
 TEACHER_PAIRS = 12
 PACKED_SM_KEYS = ("sm", "sm_smooth3", "sm_smooth5", "sm_smooth7", "sm_smooth9")
 # Settings that must agree between runs into one corpus folder.
 SAMPLE_SETTINGS = ("seed", "width", "height", "renderer", "teacher_camera", "png_frames",
-                   "features", "vgg_weights", "vgg_size", "packed_sm", "teacher_data")
+                   "features", "vgg_weights", "vgg_size", "vgg_view", "vgg_precision", "packed_sm",
+                   "teacher_data")
+# The settings of the visual features: `collect features` may change them on a recorded corpus.
+VISION_SETTINGS = ("features", "vgg_weights", "vgg_size", "vgg_view", "vgg_precision")
 
 
 class PlanError(ValueError):
@@ -78,6 +83,8 @@ class CorpusPlan:
     features: bool = True
     vgg_weights: str = "auto"
     vgg_size: int = DEFAULT_VGG_SIZE
+    vgg_view: str = DEFAULT_VGG_VIEW
+    vgg_precision: str = "fp32"
     png_frames: bool = False
     plots: bool = False
     packed_sm: str = "sm"
@@ -103,6 +110,30 @@ class CorpusPlan:
         doc["objects"] = list(self.objects)
         doc["actions"] = list(self.actions)
         return doc
+
+    def vision(self):
+        """The visual features' settings (``vision_views.VisionSettings``); None without features."""
+        return vision_settings(self.settings_record())
+
+
+def weights_description(weights: str) -> str:
+    """The manifest's description of resolved VGG16 weights (as load_fc6_model gives it)."""
+    if weights == "random":
+        return "random:seed=0"
+    if weights == "imagenet":
+        return "imagenet:IMAGENET1K_V1"
+    return f"file:{Path(weights)}:sha256={ef.sha256_file(weights)[:16]}"
+
+
+def vision_settings(settings: dict):
+    """The VisionSettings of a stored settings record (None when it has no features)."""
+    from collect.vision_views import VisionSettings
+
+    if not settings.get("features"):
+        return None
+    return VisionSettings(weights_description(settings["vgg_weights"]),
+                          settings.get("vgg_view", "full"), int(settings["vgg_size"]),
+                          settings.get("vgg_precision", "fp32"))
 
 
 def _all_actions() -> tuple[str, ...]:
@@ -200,15 +231,17 @@ def check_output_dir(out: Path) -> None:
 
 
 def check_vgg_weights(weights: str) -> None:
-    """'auto', 'random', 'imagenet' (must be cached: nothing is downloaded) or an existing file."""
+    """'auto', 'random', 'imagenet' (downloaded into the torch hub cache when missing: the
+    download happens here, before any work) or an existing file."""
     if weights in ("auto", "random"):
         return
     if weights == "imagenet":
-        from collect.vision_features import imagenet_cache_path
+        from collect.vision_features import VisionWeightsError, download_imagenet_weights
 
-        if not imagenet_cache_path().is_file():
-            raise PlanError(f"--vgg-weights imagenet: not cached at {imagenet_cache_path()} (nothing is "
-                            f"downloaded); use auto, random or a state-dict file")
+        try:
+            download_imagenet_weights()
+        except VisionWeightsError as exc:
+            raise PlanError(f"--vgg-weights imagenet: {exc}") from None
         return
     if not Path(weights).is_file():
         raise PlanError(f"--vgg-weights {weights!r}: no such file; allowed are auto, imagenet, random "
@@ -234,13 +267,16 @@ def read_settings(out: Path) -> dict | None:
         raise PlanError(f"{path}: unreadable corpus settings ({exc}); choose a new folder") from None
 
 
-def check_resume(plan: CorpusPlan) -> None:
-    """A run into an existing corpus must use the settings it was made with."""
+def check_resume(plan: CorpusPlan, vision_change: bool = False) -> None:
+    """A run into an existing corpus must use the settings it was made with (except the
+    visual features' settings with ``vision_change``: `collect features`)."""
     old = read_settings(plan.out)
     if old is None:
         return
     new = plan.settings_record()
     for key in SAMPLE_SETTINGS:
+        if vision_change and key in VISION_SETTINGS:
+            continue
         if key in old and old[key] != new[key]:
             raise PlanError(f"--out {plan.out}: corpus was made with {key}={old[key]!r}, this run asks "
                             f"for {new[key]!r}; use the same settings or a new folder")
@@ -264,9 +300,16 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
               seed: int = DEFAULT_SEED, workers: int | None = None, resolution: str = "192x144",
               renderer: str = "tiny", teacher: bool = True, teacher_camera: bool | None = None,
               features: bool = True, vgg_weights: str = "auto", vgg_size: int = DEFAULT_VGG_SIZE,
-              png_frames: bool = False, plots: bool = False, packed_sm: str = "sm") -> CorpusPlan:
+              vgg_view: str = DEFAULT_VGG_VIEW, vgg_precision: str = DEFAULT_VGG_PRECISION,
+              png_frames: bool = False, plots: bool = False, packed_sm: str = "sm",
+              vision_change: bool = False) -> CorpusPlan:
     """Validate every input (catalog vocabulary included) and build the plan; PlanError on
-    the first bad value. Nothing is written except a removed probe file in `out`."""
+    the first bad value. Nothing is written except a removed probe file in `out` (and, for
+    --vgg-weights imagenet, the downloaded weights in the torch hub cache).
+    ``vision_change``: the plan may change an existing corpus's visual-feature settings."""
+    from collect.vision_features import PRECISIONS, VisionWeightsError, resolve_precision
+    from collect.vision_views import VIEWS
+
     from collect.language import VocabularyError, check_catalog
     from nico_sim.cameras import RENDERERS
 
@@ -286,6 +329,13 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
         raise PlanError(f"--renderer {renderer!r}: allowed are {', '.join(RENDERERS)}")
     if vgg_size < 32:
         raise PlanError(f"--vgg-size {vgg_size}: must be an integer >= 32 (VGG16's five poolings)")
+    if vgg_view not in VIEWS:
+        raise PlanError(f"--vgg-view {vgg_view!r}: allowed are {', '.join(VIEWS)}")
+    try:
+        precision = resolve_precision(vgg_precision)
+    except VisionWeightsError:
+        raise PlanError(f"--vgg-precision {vgg_precision!r}: allowed are auto, "
+                        f"{', '.join(PRECISIONS)}") from None
     if packed_sm not in PACKED_SM_KEYS:
         raise PlanError(f"--packed-sm {packed_sm!r}: allowed are {', '.join(PACKED_SM_KEYS)}")
     if features:
@@ -296,7 +346,8 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
         width=width, height=height, renderer=renderer, teacher_data=bool(teacher),
         teacher_camera=bool(teacher if teacher_camera is None else teacher_camera), features=bool(features),
         vgg_weights=vgg_weights if features else "none", vgg_size=int(vgg_size) if features else 0,
+        vgg_view=vgg_view if features else "none", vgg_precision=precision if features else "none",
         png_frames=bool(png_frames), plots=bool(plots), packed_sm=packed_sm, vocabulary=tuple(vocab))
     check_output_dir(plan.out)
-    check_resume(plan)
+    check_resume(plan, vision_change)
     return plan

@@ -4,9 +4,10 @@ is idempotent, so a run killed during them is simply finished by the next one):
 1. the sample database is rebuilt from the complete sample folders, in sample order
    (so it lists exactly the complete samples and its bytes do not depend on the order in
    which workers finished);
-2. vision: the fc6 features of every sample (cached by the workers, or recomputed from the
-   right-eye video the same way) feed one PCA to 19 dims over the whole corpus; ``vi`` is
-   written into each features.npz and each sample manifest refreshed; ``vision_pca.npz``;
+2. vision: the fc6 features of every sample (cached by the workers, or computed here from
+   the sample folder the same way, in parallel worker processes) feed one PCA to 19 dims
+   over the whole corpus; ``vi`` is written into each features.npz and each sample
+   manifest refreshed; ``vision_pca.npz``;
 3. the packed training sets (``packing``);
 4. ``manifest.json`` at the corpus root: settings, seed, vocabulary, phoneme inventory,
    software version, the samples, and checksums (each sample's manifest.json, which lists
@@ -26,9 +27,10 @@ from typing import Callable
 import numpy as np
 
 from collect import emil_files as ef
-from collect.corpus import CORPUS_MANIFEST, STATE_DIR
+from collect.corpus import CORPUS_MANIFEST
 from collect.language import PHONEME_INVENTORY
-from collect.sample_writer import FC6_DIR, cache_fc6, fc6_cache_path, software_version
+from collect.sample_writer import cache_fc6, fc6_cache_path, software_version
+from collect.vision_views import VisionSettings
 
 MANIFEST_FORMAT = 1
 
@@ -53,24 +55,54 @@ def rebuild_db(corpus: Path | str) -> int:
     return len(rows)
 
 
-def vision_step(corpus: Path | str, model_loader: Callable, input_size: int, weights_desc: str,
+_FC6_WORKER: dict = {}
+
+
+def _fc6_worker_init(load: Callable) -> None:
+    _FC6_WORKER["model"] = load()
+
+
+def _fc6_job(corpus: str, folder: str, vision: VisionSettings) -> str:
+    d = Path(folder)
+    return str(cache_fc6(corpus, d.parent.name, int(d.name), d, _FC6_WORKER["model"], vision))
+
+
+def compute_missing_fc6(corpus: Path, dirs: list[Path], vision: VisionSettings, model_loader: Callable,
+                        workers: int = 1, progress: Callable[[str], None] | None = None) -> None:
+    """Cache the fc6 features of the samples that lack them, in ``workers`` spawned processes
+    (each loads its model with ``model_loader``, a picklable callable)."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    missing = [d for d in dirs if not fc6_cache_path(corpus, vision, d.parent.name, int(d.name)).is_file()]
+    if not missing:
+        return
+    if progress:
+        progress(f"vision: fc6 of {len(missing)} sample(s) not cached ({vision.key}, {workers} worker(s))")
+    if workers <= 1 or len(missing) == 1:
+        _fc6_worker_init(model_loader)
+        for d in missing:
+            _fc6_job(str(corpus), str(d), vision)
+        return
+    with ProcessPoolExecutor(min(workers, len(missing)), mp_context=get_context("spawn"),
+                             initializer=_fc6_worker_init, initargs=(model_loader,)) as pool:
+        for _ in pool.map(_fc6_job, [str(corpus)] * len(missing), [str(d) for d in missing],
+                          [vision] * len(missing)):
+            pass
+
+
+def vision_step(corpus: Path | str, model_loader: Callable, vision: VisionSettings, workers: int = 1,
                 progress: Callable[[str], None] | None = None) -> None:
     """PCA of the corpus's fc6 features and `vi` in every sample (see the module docstring)."""
     from collect.vision_features import FC6_DIM, VI_DIM, PCAAccumulator, _write_vi, save_pca, VISION_PCA_FILE
 
     corpus = Path(corpus)
     dirs = ef.list_sample_dirs(corpus)
-    model = None
+    compute_missing_fc6(corpus, dirs, vision, model_loader, workers, progress)
     acc = PCAAccumulator(FC6_DIM)
     paths = []
     for d in dirs:
-        path = fc6_cache_path(corpus, d.parent.name, int(d.name))
-        if not path.is_file():
-            if model is None:
-                model = model_loader()
-            if progress:
-                progress(f"fc6 of {d.parent.name}/{d.name} (not cached)")
-            cache_fc6(corpus, d.parent.name, int(d.name), d, model, input_size)
+        path = fc6_cache_path(corpus, vision, d.parent.name, int(d.name))
         acc.update(np.load(path))
         paths.append(path)
     pca = acc.fit(min(VI_DIM, acc.n))
@@ -80,7 +112,7 @@ def vision_step(corpus: Path | str, model_loader: Callable, input_size: int, wei
         if "vi" in arrays and np.array_equal(arrays["vi"], vi.astype(np.float32)):
             continue
         _write_vi(d, vi)
-    save_pca(corpus / VISION_PCA_FILE, pca, weights_desc, input_size)
+    save_pca(corpus / VISION_PCA_FILE, pca, vision.weights, vision.size)
 
 
 def packed_content_sha256(path: Path) -> str:
@@ -108,7 +140,7 @@ def corpus_checksums(corpus: Path) -> dict[str, str]:
 
 
 def write_corpus_manifest(corpus: Path | str, settings: dict, vocabulary: list[str],
-                          vision_weights: str | None, missing: list[str] = ()) -> Path:
+                          vision: VisionSettings | None, missing: list[str] = ()) -> Path:
     """Write <corpus>/manifest.json (deterministic: no wall-clock values). `missing`: planned
     samples that failed in this run (the corpus is then incomplete; a rerun retries them)."""
     corpus = Path(corpus)
@@ -122,7 +154,9 @@ def write_corpus_manifest(corpus: Path | str, settings: dict, vocabulary: list[s
     doc = {
         "format_version": MANIFEST_FORMAT, "kind": "nico-emil-sim corpus",
         "software_version": software_version(), "seed": settings["seed"], "settings": settings,
-        "vision_weights": vision_weights, "vocabulary": list(vocabulary),
+        "vision_weights": vision.weights if vision else None,
+        "vision_view": vision.view if vision else None,
+        "vision_precision": vision.precision if vision else None, "vocabulary": list(vocabulary),
         "phoneme_inventory": list(PHONEME_INVENTORY), "n_samples": len(samples),
         "missing_samples": list(missing), "samples": samples,
         "files": corpus_checksums(corpus),
@@ -139,10 +173,3 @@ def read_corpus_manifest(corpus: Path | str) -> dict | None:
     if not path.is_file():
         return None
     return json.loads(path.read_text("utf-8"))
-
-
-def drop_fc6_cache(corpus: Path | str) -> None:
-    """Remove the fc6 cache (about 5 MB per sample at 4096 float16 per frame)."""
-    import shutil
-
-    shutil.rmtree(Path(corpus) / STATE_DIR / FC6_DIR, ignore_errors=True)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from collect import emil_files as ef
 from collect.corpus import STATE_DIR, CorpusPlan, SampleJob, write_settings
+from collect.sample_writer import FC6_DIR
 
 TIMINGS_DIR = "timings"
 VISION_STATE = "vision.json"
@@ -38,18 +39,12 @@ VISION_STATE = "vision.json"
 _WORKER: dict = {}
 
 
-def _init_worker(features: bool, vgg_weights: str) -> None:
+def _init_worker(features: bool, vgg_weights: str, precision: str) -> None:
     import torch
 
     torch.set_num_threads(1)
     if features:
-        import warnings
-
-        from collect.vision_features import load_fc6_model
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            _WORKER["model"] = load_fc6_model(vgg_weights, seed=0)[0]
+        _WORKER["model"] = FC6Loader(vgg_weights, precision)()
 
 
 def record_job(corpus: str, job: SampleJob, settings: dict) -> dict:
@@ -135,7 +130,9 @@ def _is_done(corpus: Path, job: SampleJob) -> bool:
 def clean_leftovers(corpus: Path) -> list[Path]:
     """Remove what a killed run leaves: stale sample folders and temporary files."""
     removed = ef.clean_stale_tmp(corpus)
-    for folder in (corpus, corpus / "packed", corpus / STATE_DIR / "fc6", corpus / STATE_DIR / TIMINGS_DIR):
+    fc6 = corpus / STATE_DIR / FC6_DIR
+    caches = [p for p in fc6.iterdir() if p.is_dir()] if fc6.is_dir() else []
+    for folder in (corpus, corpus / "packed", *caches, corpus / STATE_DIR / TIMINGS_DIR):
         if folder.is_dir():
             for p in folder.iterdir():
                 if p.is_file() and (p.name.startswith(ef.TMP_PREFIX) or p.name.endswith(".tmp")):
@@ -171,7 +168,7 @@ def record_samples(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, qu
     bar = _progress(summary.planned, summary.already_present, quiet)
     workers = max(1, min(plan.workers, len(jobs)))
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_init_worker,
-                               initargs=(plan.features, plan.vgg_weights))
+                               initargs=(plan.features, plan.vgg_weights, plan.vgg_precision))
     try:
         # keep at most 2 jobs per worker queued so memory stays bounded and order is steady
         queue = list(jobs)
@@ -234,35 +231,32 @@ def _vision_up_to_date(corpus: Path, state: dict) -> bool:
     return old == state
 
 
-def _vision_state(dirs: list[Path], weights_desc: str, input_size: int) -> dict:
+def _vision_state(dirs: list[Path], vision) -> dict:
     """What the vision step's result depends on: every sample's manifest (which lists its
-    features.npz and videos), the weights and the input size."""
+    features.npz and videos) and the visual features' settings."""
     return {"samples": [f"{d.parent.name}/{d.name}:{ef.sha256_file(d / ef.MANIFEST_FILE)[:16]}" for d in dirs],
-            "weights": weights_desc, "input_size": input_size}
+            **vision.as_dict()}
 
 
-def _fc6_loader(plan: CorpusPlan):
-    def load():
+@dataclass(frozen=True)
+class FC6Loader:
+    """Loads the fc6 model of a corpus in a worker process (picklable; one torch thread, the
+    same thread count as the recording workers: identical fc6 values)."""
+
+    weights: str
+    precision: str
+
+    def __call__(self):
         import warnings
 
         import torch
 
         from collect.vision_features import load_fc6_model
 
-        torch.set_num_threads(1)  # the same thread count as the workers: identical fc6 values
+        torch.set_num_threads(1)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return load_fc6_model(plan.vgg_weights, seed=0)[0]
-    return load
-
-
-def weights_description(weights: str) -> str:
-    """The manifest's description of resolved VGG16 weights (as load_fc6_model gives it)."""
-    if weights == "random":
-        return "random:seed=0"
-    if weights == "imagenet":
-        return "imagenet:IMAGENET1K_V1"
-    return f"file:{Path(weights)}:sha256={ef.sha256_file(weights)[:16]}"
+            return load_fc6_model(self.weights, seed=0, precision=self.precision)[0]
 
 
 def finish_corpus(plan: CorpusPlan, quiet: bool = False, missing: list[str] = ()) -> str | None:
@@ -277,12 +271,15 @@ def finish_corpus(plan: CorpusPlan, quiet: bool = False, missing: list[str] = ()
     if not dirs:
         return None
     weights_desc = None
-    if plan.features:
-        weights_desc = weights_description(plan.vgg_weights)
-        if not _vision_up_to_date(corpus, _vision_state(dirs, weights_desc, plan.vgg_size)):
-            say(f"vision: PCA of VGG16 fc6 ({plan.vgg_size} px input) over {len(dirs)} samples")
-            finalize.vision_step(corpus, _fc6_loader(plan), plan.vgg_size, weights_desc, progress=say)
-            state = _vision_state(dirs, weights_desc, plan.vgg_size)
+    vision = plan.vision()
+    if vision is not None:
+        weights_desc = vision.weights
+        if not _vision_up_to_date(corpus, _vision_state(dirs, vision)):
+            say(f"vision: PCA of VGG16 fc6 ({vision.view} view, {vision.size} px, {vision.precision}) "
+                f"over {len(dirs)} samples")
+            finalize.vision_step(corpus, FC6Loader(plan.vgg_weights, plan.vgg_precision), vision,
+                                 workers=plan.workers, progress=say)
+            state = _vision_state(dirs, vision)
             (corpus / STATE_DIR / VISION_STATE).write_text(json.dumps(state))
     say("packing the training sets")
     from collect.language import vocabulary as catalog_vocabulary
@@ -291,7 +288,7 @@ def finish_corpus(plan: CorpusPlan, quiet: bool = False, missing: list[str] = ()
     vocab = catalog_vocabulary(settings["objects"], settings["actions"], teacher=True)
     pack_corpus(corpus, plan.seed, vocab, sm_key=plan.packed_sm, with_vi=plan.features,
                 teacher=plan.teacher_data)
-    finalize.write_corpus_manifest(corpus, settings, vocab, weights_desc, missing=sorted(missing))
+    finalize.write_corpus_manifest(corpus, settings, vocab, vision, missing=sorted(missing))
     return weights_desc
 
 

@@ -18,9 +18,9 @@ everything is there; the manifest last):
 
 The streams in features.npz are computed from the files as written (the 16-bit wav and the
 6-decimal CSV: ``preprocess.sample_features``), so they can be recomputed from the folder.
-The VGG16 fc6 features of the right-eye video (decoded from the mp4, like
-``vision_features.add_vision_features``) are cached under ``<corpus>/.collect/fc6/`` for the
-corpus-wide PCA.
+The VGG16 fc6 features of the right eye (decoded from the mp4 as written, in the view of
+the corpus's settings: ``vision_views``) are cached under ``<corpus>/.collect/fc6/<settings
+key>/`` for the corpus-wide PCA.
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from collect import emil_files as ef
-from collect.corpus import STATE_DIR, SampleJob
+from collect.corpus import STATE_DIR, SampleJob, vision_settings
 from collect.language import label_text, label_words, phonemes
 from collect.preprocess import sample_features
 
@@ -78,8 +78,9 @@ def code_fingerprint() -> str:
     return _FINGERPRINT[0]
 
 
-def fc6_cache_path(corpus: Path | str, action: str, sample_number: int) -> Path:
-    return Path(corpus) / STATE_DIR / FC6_DIR / f"{action}-{int(sample_number)}.npy"
+def fc6_cache_path(corpus: Path | str, vision, action: str, sample_number: int) -> Path:
+    """Where the fc6 features of one sample computed with ``vision`` (VisionSettings) live."""
+    return Path(corpus) / STATE_DIR / FC6_DIR / vision.key / f"{action}-{int(sample_number)}.npy"
 
 
 def synced_rows(recording, start_offset_s: float) -> ef.SyncedData:
@@ -194,17 +195,18 @@ def write_recording(corpus: Path | str, job: SampleJob, recording, settings: dic
         ef.write_features(tmp, sample_features(tmp))
         _atomic_bytes(tmp / META_FILE, (json.dumps(meta, indent=1) + "\n").encode("utf-8"))
         if fc6_model is not None:
-            cache_fc6(corpus, job.action, job.sample_number, tmp, fc6_model, settings["vgg_size"])
+            cache_fc6(corpus, job.action, job.sample_number, tmp, fc6_model, vision_settings(settings))
         ef.write_manifest(tmp, meta)
     return ef.sample_dir(corpus, job.action, job.sample_number)
 
 
-def cache_fc6(corpus: Path | str, action: str, sample_number: int, folder: Path, model, input_size: int) -> Path:
-    """fc6 of a sample folder's right-eye video, stored float16 in the corpus's fc6 cache."""
-    from collect.vision_features import video_fc6
+def cache_fc6(corpus: Path | str, action: str, sample_number: int, folder: Path, model, vision) -> Path:
+    """fc6 of a sample folder's right eye (``vision``: VisionSettings), stored float16 in the
+    corpus's fc6 cache."""
+    from collect.vision_views import sample_fc6
 
-    feats = video_fc6(model, Path(folder) / ef.video_name("right"), input_size).astype(np.float16)
-    path = fc6_cache_path(corpus, action, sample_number)
+    feats = sample_fc6(model, folder, vision)
+    path = fc6_cache_path(corpus, vision, action, sample_number)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{ef.TMP_PREFIX}{os.getpid()}-{path.name}")
     with open(tmp, "wb") as fh:

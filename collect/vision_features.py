@@ -12,10 +12,17 @@ pool makes any input_size >= 32 work; smaller inputs are much cheaper on CPU
 from what the ImageNet weights were trained on.
 
 Weights (`load_fc6_model`): 'imagenet' loads torchvision's IMAGENET1K_V1 file from the
-torch hub cache and never downloads; a file path loads a saved state dict (the full
-VGG16 one or just the `features.*` + `classifier.0.*` entries this module needs);
-'random' draws weights as torchvision initialises VGG16, from a seeded generator; 'auto' is 'imagenet'
-when cached, else 'random' with a warning. The returned description goes into manifests.
+torch hub cache (``$TORCH_HOME/hub/checkpoints``) and, where it is not cached, downloads it
+through torchvision's weights URL with torch.hub's hash check (`download_imagenet_weights`;
+offline that is one clear error naming the file and where to put it); a file path loads a
+saved state dict (the full VGG16 one or just the `features.*` + `classifier.0.*` entries
+this module needs); 'random' draws weights as torchvision initialises VGG16, from a seeded
+generator; 'auto' is 'imagenet' when cached, else 'random' with a warning (it never
+downloads). The returned description goes into manifests.
+
+Precision (`PRECISIONS`): 'fp32', or 'bf16' (the model's weights and the input in bfloat16,
+channels-last; about 3x faster than fp32 on a CPU with AMX or AVX512-BF16, fc6 within about
+0.7 % relative error of fp32); 'auto' is 'bf16' where the CPU has those instructions.
 
 PCA (`fit_pca` in memory by SVD, `PCAAccumulator` streaming by covariance): components
 are ordered by explained variance and signed so that each component's largest-magnitude
@@ -41,6 +48,8 @@ from collect.emil_files import (
 FC6_DIM = 4096
 VI_DIM = 19
 DEFAULT_INPUT_SIZE = 224
+DEFAULT_BATCH = 32
+PRECISIONS = ("fp32", "bf16")
 MIN_INPUT_SIZE = 32
 VISION_PCA_FILE = "vision_pca.npz"
 _DENSE_EIGH_MAX_DIM = 512
@@ -117,9 +126,7 @@ def build_fc6_model(seed: int = 0):
 def imagenet_cache_path() -> Path:
     """Where torchvision keeps the ImageNet VGG16 weights (torch.hub.get_dir()/checkpoints)."""
     torch = _torch()
-    from torchvision.models import VGG16_Weights
-
-    name = Path(urlparse(VGG16_Weights.IMAGENET1K_V1.url).path).name
+    name = Path(urlparse(imagenet_weights_url()).path).name
     return Path(torch.hub.get_dir()) / "checkpoints" / name
 
 
@@ -156,29 +163,94 @@ def _load_file(path: Path, source: str):
     return model.eval()
 
 
-def load_fc6_model(weights: str = "auto", seed: int = 0):
-    """The fc6 model and a description of its weights for the manifest:
+def imagenet_weights_url() -> str:
+    """torchvision's download URL of the VGG16 IMAGENET1K_V1 weights."""
+    from torchvision.models import VGG16_Weights
+
+    return VGG16_Weights.IMAGENET1K_V1.url
+
+
+def download_imagenet_weights(url: str | None = None) -> Path:
+    """The ImageNet VGG16 file in the torch hub cache, downloaded from ``url`` (default
+    torchvision's) when not there yet. torch.hub checks the sha256 prefix that the file name
+    carries and writes through a temporary file, so a failed or corrupt download leaves
+    nothing behind; VisionWeightsError (one line: the file and where to put it) if it fails."""
+    torch = _torch()
+    from torch.hub import HASH_REGEX, download_url_to_file
+
+    url = url or imagenet_weights_url()
+    name = Path(urlparse(url).path).name
+    dest = Path(torch.hub.get_dir()) / "checkpoints" / name  # = imagenet_cache_path() by default
+    if dest.is_file():
+        return dest
+    match = HASH_REGEX.search(name)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        download_url_to_file(url, str(dest), hash_prefix=match.group(1) if match else None,
+                             progress=False)
+    except Exception as exc:  # URLError, HTTPError, hash mismatch (RuntimeError), OSError
+        dest.unlink(missing_ok=True)
+        reason = str(getattr(exc, "reason", exc)).splitlines()[0]
+        raise VisionWeightsError(
+            f"cannot download the ImageNet VGG16 weights from {url} ({reason}); put "
+            f"torchvision's {name} at {dest} (TORCH_HOME chooses the folder), pass a state-dict "
+            f"file, or use weights 'random'") from None
+    return dest
+
+
+def load_fc6_model(weights: str = "auto", seed: int = 0, precision: str = "fp32"):
+    """The fc6 model (in ``precision``) and a description of its weights for the manifest:
     'imagenet:IMAGENET1K_V1', 'file:<path>:sha256=<16 hex>' or 'random:seed=<n>'."""
+    if precision not in PRECISIONS:
+        raise VisionWeightsError(f"VGG16 precision {precision!r}: allowed are {', '.join(PRECISIONS)}")
     if weights == "random":
-        return build_fc6_model(seed), f"random:seed={seed}"
-    if weights in ("imagenet", "auto"):
+        model, desc = build_fc6_model(seed), f"random:seed={seed}"
+    elif weights in ("imagenet", "auto"):
         cache = imagenet_cache_path()
+        if weights == "imagenet" and not cache.is_file():
+            cache = download_imagenet_weights()
         if cache.is_file():
-            return _load_file(cache, "imagenet weights"), "imagenet:IMAGENET1K_V1"
-        if weights == "imagenet":
-            raise VisionWeightsError(
-                f"ImageNet VGG16 weights are not cached: {cache} does not exist (nothing is "
-                f"downloaded; put torchvision's {cache.name} there, pass a state-dict file, "
-                f"or use weights 'random')")
-        warnings.warn(f"ImageNet VGG16 weights not cached at {cache}; using random weights "
-                      f"(seed {seed})", stacklevel=2)
-        return build_fc6_model(seed), f"random:seed={seed}"
-    path = Path(weights)
-    if not path.is_file():
-        raise VisionWeightsError(f"bad VGG16 weights {weights!r}: allowed are 'imagenet', "
-                                 f"'random', 'auto' or an existing state-dict file")
-    model = _load_file(path, f"weights file {path}")
-    return model, f"file:{path}:sha256={sha256_file(path)[:16]}"
+            model, desc = _load_file(cache, "imagenet weights"), "imagenet:IMAGENET1K_V1"
+        else:
+            warnings.warn(f"ImageNet VGG16 weights not cached at {cache}; using random weights "
+                          f"(seed {seed}); to use the real ones, run with --vgg-weights imagenet "
+                          f"where the network allows, or put torchvision's {cache.name} there",
+                          stacklevel=2)
+            model, desc = build_fc6_model(seed), f"random:seed={seed}"
+    else:
+        path = Path(weights)
+        if not path.is_file():
+            raise VisionWeightsError(f"bad VGG16 weights {weights!r}: allowed are 'imagenet', "
+                                     f"'random', 'auto' or an existing state-dict file")
+        model = _load_file(path, f"weights file {path}")
+        desc = f"file:{path}:sha256={sha256_file(path)[:16]}"
+    return with_precision(model, precision), desc
+
+
+def cpu_supports_bf16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AMX or AVX512-BF16, from /proc/cpuinfo)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def resolve_precision(precision: str) -> str:
+    """'auto' -> 'bf16' where the CPU supports it, else 'fp32'; others unchanged."""
+    if precision == "auto":
+        return "bf16" if cpu_supports_bf16() else "fp32"
+    if precision not in PRECISIONS:
+        raise VisionWeightsError(f"VGG16 precision {precision!r}: allowed are auto, "
+                                 f"{', '.join(PRECISIONS)}")
+    return precision
+
+
+def with_precision(model, precision: str):
+    """The model in channels-last memory layout, its weights in bfloat16 for 'bf16'."""
+    torch = _torch()
+    model = model.to(memory_format=torch.channels_last)
+    return model.to(torch.bfloat16) if precision == "bf16" else model.float()
 
 
 # --------------------------------------------------------------------------------------
@@ -204,21 +276,24 @@ def preprocess_frames(frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE) 
 
 
 def fc6_features(model, frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE,
-                 batch_size: int = 16) -> np.ndarray:
-    """fc6 activations float32 [N, 4096] of RGB frames uint8 [N, H, W, 3]."""
+                 batch_size: int = DEFAULT_BATCH) -> np.ndarray:
+    """fc6 activations float32 [N, 4096] of RGB frames uint8 [N, H, W, 3], computed in
+    batches in the model's precision (its parameters' dtype) and channels-last layout."""
     torch = _torch()
     if batch_size < 1:
         raise ValueError(f"batch size must be >= 1, got {batch_size}")
+    dtype = next(model.parameters()).dtype
     out = []
     with torch.inference_mode():
         for i in range(0, len(frames), batch_size):
             x = torch.from_numpy(preprocess_frames(frames[i:i + batch_size], input_size))
-            out.append(model(x).numpy().astype(np.float32))
+            x = x.to(dtype).contiguous(memory_format=torch.channels_last)
+            out.append(model(x).float().numpy())
     return np.concatenate(out) if out else np.zeros((0, FC6_DIM), np.float32)
 
 
 def video_fc6(model, video: Path | str, input_size: int = DEFAULT_INPUT_SIZE,
-              batch_size: int = 16) -> np.ndarray:
+              batch_size: int = DEFAULT_BATCH) -> np.ndarray:
     """fc6 of every frame of a video, float32 [N, 4096], decoding in batches."""
     parts = [fc6_features(model, b, input_size, batch_size)
              for b in iter_video_batches(video, batch_size)]

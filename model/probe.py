@@ -64,7 +64,7 @@ def property_labels(packed: PackedSet) -> dict[str, np.ndarray]:
     return labels
 
 
-def _folds(packed: PackedSet, prop: str) -> list[tuple[np.ndarray, np.ndarray]]:
+def grouped_folds(packed: PackedSet, prop: str) -> list[tuple[np.ndarray, np.ndarray]]:
     """(train, test) row indices: held-out objects for the action, held-out actions else."""
     if prop == "action":
         objects = np.unique(packed.object_name.astype(str))
@@ -109,7 +109,7 @@ def probe_corpus(packed: PackedSet, streams: tuple[str, ...] | None = None) -> l
     labels = property_labels(packed)
     out = []
     for prop, y in labels.items():
-        folds = _folds(packed, prop)
+        folds = grouped_folds(packed, prop)
         for name, x in features.items():
             accuracy, chance = probe_features(x, y, folds)
             out.append(ProbeResult(name, prop, accuracy, chance, len(np.unique(y))))

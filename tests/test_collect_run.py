@@ -106,7 +106,7 @@ def test_resume_after_a_crash_finishes_the_same_corpus(one_worker, tmp_path):
     out = tmp_path / "corpus"
     shutil.copytree(one_worker, out)
     shutil.rmtree(out / "pull" / "21")
-    (out / ".collect" / "fc6" / "pull-21.npy").unlink()
+    next((out / ".collect" / "fc6").glob("*/pull-21.npy")).unlink()
     dead = out / "pull" / ".tmp-21-999999"  # pid 999999: not running
     dead.mkdir()
     (dead / "left_cam_synced_data.csv").write_text("partial")
@@ -116,6 +116,36 @@ def test_resume_after_a_crash_finishes_the_same_corpus(one_worker, tmp_path):
     (out / ".tmp-123-manifest.json").write_text("partial")
     assert run(out, "--workers", "1") == 0
     assert_same_corpus(one_worker, out)
+
+
+def test_features_added_later_give_the_corpus_recorded_with_them(one_worker, tmp_path):
+    """Recording without visual features, then `collect features` with the same settings,
+    gives the corpus a run with features writes (vi, packed sets, manifest, settings)."""
+    out = tmp_path / "corpus"
+    assert run(out, "--workers", "2", "--no-features") == 0
+    from collect.packed import load_packed
+
+    assert load_packed(out).vi is None
+    assert main(["features", str(out), "--vgg-weights", "random", "--vgg-size", "32", "--quiet"]) == 0
+    assert_same_corpus(one_worker, out)
+
+
+def test_features_with_other_settings_change_vi_and_are_recorded(one_worker, tmp_path):
+    out = tmp_path / "corpus"
+    shutil.copytree(one_worker, out)
+    before = ef.read_features(out / "push" / "20")["vi"]
+    assert main(["features", str(out), "--vgg-weights", "random", "--vgg-size", "32", "--vgg-view", "full",
+                 "--vgg-precision", "fp32", "--workers", "1", "--quiet"]) == 0
+    after = ef.read_features(out / "push" / "20")["vi"]
+    assert after.shape == before.shape and not np.allclose(after, before)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert (manifest["vision_view"], manifest["vision_precision"]) == ("full", "fp32")
+    assert manifest["settings"]["vgg_view"] == "full"
+    caches = sorted(p.name for p in (out / ".collect" / "fc6").iterdir())
+    assert len(caches) == 2 and any(c.startswith("full-32px-fp32-") for c in caches)
+    # a run with the old settings into this corpus is refused before any work
+    assert run(out, "--workers", "1") == 2
+    assert main(["features", str(out), "--vgg-view", "sideways"]) == 2
 
 
 def test_verify_reports_corruption(one_worker, tmp_path, capsys):

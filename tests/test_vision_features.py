@@ -111,21 +111,64 @@ def test_mismatched_state_dicts_fail_clearly(tmp_path, model):
         vf.load_fc6_model(str(tmp_path / "missing.pt"))
 
 
-def test_imagenet_weights_come_only_from_the_local_cache(tmp_path, monkeypatch, weights_file):
+def _hashed_copy(src, folder):
+    """A copy of ``src`` named as torch.hub expects: <name>-<first 8 hex of its sha256>.pth."""
+    import hashlib
+    import shutil
+
+    digest = hashlib.sha256(open(src, "rb").read()).hexdigest()[:8]
+    folder.mkdir(parents=True, exist_ok=True)
+    return shutil.copy(src, folder / f"vgg16-{digest}.pth")
+
+
+def test_imagenet_weights_download_into_the_hub_cache_hash_checked(tmp_path, monkeypatch):
     monkeypatch.setattr(torch.hub, "_hub_dir", str(tmp_path / "hub"))
+    payload = tmp_path / "payload.bin"
+    payload.write_bytes(b"not really VGG16 weights" * 100)
+    good = _hashed_copy(payload, tmp_path / "server")
+    path = vf.download_imagenet_weights(f"file://{good}")
+    assert path == tmp_path / "hub" / "checkpoints" / good.name
+    assert path.read_bytes() == payload.read_bytes()
+    # a file whose content does not match the hash in its name is refused and not kept
+    (tmp_path / "server" / "vgg16-00000000.pth").write_bytes(b"tampered")
+    with pytest.raises(vf.VisionWeightsError, match="cannot download.*put torchvision's vgg16-00000000.pth at"):
+        vf.download_imagenet_weights(f"file://{tmp_path / 'server' / 'vgg16-00000000.pth'}")
+    assert sorted(p.name for p in path.parent.iterdir()) == [good.name]
+    # offline: one clear error naming the file and where to put it
+    with pytest.raises(vf.VisionWeightsError, match=r"vgg16-397923af.pth at .*hub/checkpoints"):
+        vf.download_imagenet_weights("http://127.0.0.1:9/models/vgg16-397923af.pth")
+
+
+def test_imagenet_weights_load_from_the_cache_or_a_download_and_auto_never_downloads(
+        tmp_path, monkeypatch, weights_file):
+    monkeypatch.setattr(torch.hub, "_hub_dir", str(tmp_path / "hub"))
+    served = _hashed_copy(weights_file[0], tmp_path / "server")
+    monkeypatch.setattr(vf, "imagenet_weights_url", lambda: f"file://{served}")
     cache = vf.imagenet_cache_path()
-    assert cache == tmp_path / "hub" / "checkpoints" / "vgg16-397923af.pth"
-    with pytest.raises(vf.VisionWeightsError, match="not cached.*vgg16-397923af.pth"):
-        vf.load_fc6_model("imagenet")
-    with pytest.warns(UserWarning, match="random weights"):
+    assert cache == tmp_path / "hub" / "checkpoints" / served.name
+    with pytest.warns(UserWarning, match="random weights.*--vgg-weights imagenet"):
         _, used = vf.load_fc6_model("auto", seed=4)
     assert used == "random:seed=4"
-    assert not cache.exists()  # nothing was downloaded
-    cache.parent.mkdir(parents=True)
-    cache.symlink_to(weights_file[0])
-    loaded, used = vf.load_fc6_model("auto")
-    assert used == "imagenet:IMAGENET1K_V1"
+    assert not cache.exists()  # auto downloads nothing
+    loaded, used = vf.load_fc6_model("imagenet")  # downloads, then loads
+    assert used == "imagenet:IMAGENET1K_V1" and cache.is_file()
     assert torch.equal(loaded.state_dict()["features.0.bias"], weights_file[1]["features.0.bias"])
+    _, used = vf.load_fc6_model("auto")  # now cached
+    assert used == "imagenet:IMAGENET1K_V1"
+    monkeypatch.setattr(vf, "imagenet_weights_url", lambda: "http://127.0.0.1:9/vgg16-397923af.pth")
+    with pytest.raises(vf.VisionWeightsError, match="cannot download"):
+        vf.load_fc6_model("imagenet")
+
+
+def test_bf16_features_stay_close_to_fp32(model):
+    x = frames(6, seed=2)
+    fp32 = vf.fc6_features(model, x, SIZE)
+    bf16 = vf.fc6_features(vf.with_precision(vf.build_fc6_model(seed=0), "bf16"), x, SIZE)
+    assert bf16.dtype == np.float32
+    assert np.linalg.norm(bf16 - fp32) / np.linalg.norm(fp32) < 0.03
+    assert vf.resolve_precision("auto") in vf.PRECISIONS
+    with pytest.raises(vf.VisionWeightsError, match="precision 'fp8'"):
+        vf.resolve_precision("fp8")
 
 
 def test_random_weights_description():
