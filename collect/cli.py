@@ -3,6 +3,8 @@
     run     record a corpus (EMIL v1 size by default: 30 objects x 4 actions x 2 trials)
     verify  check a corpus against EMIL's integrity rules and ours; exit 1 listing failures
     info    what a corpus holds and how it was made
+    view    a Rerun recording of one sample (needs the viz extra)
+    export  the corpus as a Hugging Face datasets dataset (needs the hf extra)
 
 Bad input gets one line on stderr and exit code 2 before any work starts.
 """
@@ -97,6 +99,55 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _view(args: argparse.Namespace) -> int:
+    import os
+
+    from collect import emil_files as ef
+    from collect.extras import MissingExtra
+    from collect.rerun_view import record_sample
+
+    sample = Path(args.sample)
+    if not sample.is_dir():
+        return _error(f"sample folder {sample} does not exist")
+    if args.out is not None and Path(args.out).is_dir():
+        return _error(f"--out {args.out} is a folder: give a file name such as push_20.rrd")
+    if args.spawn and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return _error("--spawn needs a display (DISPLAY is not set): write a file with --out and open it "
+                      "with `rerun FILE.rrd` where there is one")
+    try:
+        ef.read_sample(sample)
+    except ef.EmilFormatError as exc:
+        return _error(f"{sample} is not a sample folder: {exc}")
+    try:
+        out = record_sample(sample, args.out, spawn=args.spawn)
+    except MissingExtra as exc:
+        return _error(f"the viewer needs {exc}")
+    except (ef.EmilFormatError, ValueError) as exc:
+        return _error(f"{sample}: {exc}")
+    if out is not None:
+        print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): open it with `rerun {out}`")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from collect import emil_files as ef
+    from collect.extras import MissingExtra
+    from collect.hf_export import ExportError, check_export, export_hf
+
+    try:
+        check_export(args.corpus, args.out, args.format)
+        summary = export_hf(args.corpus, args.out, progress=None if args.quiet else
+                            (lambda msg: print(f"export {msg}", file=sys.stderr)))
+    except ExportError as exc:
+        return _error(str(exc))
+    except MissingExtra as exc:
+        return _error(f"the export needs {exc}")
+    except ef.EmilFormatError as exc:
+        return _error(f"{args.corpus}: {exc}")
+    print(summary.line())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m collect", description=__doc__,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -137,6 +188,19 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("corpus")
     info.add_argument("--json", action="store_true", help="machine-readable output")
     info.set_defaults(func=_info)
+    view = sub.add_parser("view", help="a Rerun recording (.rrd) of one sample (pip install -e '.[viz]')")
+    view.add_argument("sample", help="a sample folder DIR/<action>/<number>")
+    where = view.add_mutually_exclusive_group()
+    where.add_argument("--out", help="the .rrd file to write (default: <action>_<number>.rrd in this folder)")
+    where.add_argument("--spawn", action="store_true", help="open the Rerun viewer instead (needs a display)")
+    view.set_defaults(func=_view)
+    export = sub.add_parser("export", help="the corpus as a Hugging Face datasets dataset (pip install -e '.[hf]')")
+    export.add_argument("corpus", help="a corpus folder (DIR of python -m collect run)")
+    export.add_argument("--format", default="hf", help="hf (the only one): Arrow shards for "
+                        "datasets.load_from_disk, Parquet shards and a dataset card")
+    export.add_argument("--out", required=True, help="a new (or empty) folder")
+    export.add_argument("--quiet", action="store_true", help="no progress lines")
+    export.set_defaults(func=_export)
     return parser
 
 

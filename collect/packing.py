@@ -25,7 +25,9 @@ from collect.preprocess import derive_seed, teacher_streams
 STREAM_KEYS = {"au": "mfcc", "vi": "vi"}
 
 
-def _sample_rows(sample_dirs: Sequence[Path], sm_key: str, with_vi: bool) -> list[dict]:
+def sample_rows(sample_dirs: Sequence[Path], sm_key: str, with_vi: bool) -> list[dict]:
+    """Per sample folder: its streams (au, sm = `sm_key`, vi), words, length, id and annotations,
+    as the packed sets hold them (unpadded)."""
     rows = []
     for d in sample_dirs:
         manifest = ef.read_manifest(d)
@@ -94,7 +96,7 @@ def pack_corpus(corpus: Path | str, corpus_seed: int, vocabulary: Sequence[str],
     dirs = ef.list_sample_dirs(corpus)
     if not dirs:
         raise ef.EmilFormatError(f"{corpus}: no complete samples to pack")
-    rows = _sample_rows(dirs, sm_key, with_vi)
+    rows = sample_rows(dirs, sm_key, with_vi)
     out = {"original": write_packed(packed_path(corpus, False), pack_rows(rows, vocabulary))}
     teacher_file = packed_path(corpus, True)
     if teacher:

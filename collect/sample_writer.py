@@ -103,6 +103,27 @@ def boxes_csv(boxes) -> bytes:
     return buf.getvalue().encode("utf-8")
 
 
+def read_boxes(sample_dir: Path | str) -> np.ndarray:
+    """The ground-truth boxes of a sample folder's right_cam_boxes.csv: int64 [T, 8], the
+    columns BOX_COLUMNS[1:] (x0, y0, x1, y1, visible_pixels, occluded, truncated, out_of_view),
+    row k for right-eye frame k."""
+    path = Path(sample_dir) / BOXES_FILE
+    try:
+        rows = list(csv.reader(io.StringIO(path.read_text("utf-8"))))
+    except OSError as exc:
+        raise ef.EmilFormatError(f"cannot read {path}: {exc.strerror or exc}") from None
+    if not rows or tuple(rows[0]) != BOX_COLUMNS:
+        raise ef.EmilFormatError(f"{path}: bad header {rows[0][:3] if rows else []}...: expected "
+                                 f"{', '.join(BOX_COLUMNS)}")
+    try:
+        table = np.array([[int(v) for v in row] for row in rows[1:]], dtype=np.int64).reshape(-1, len(BOX_COLUMNS))
+    except ValueError as exc:
+        raise ef.EmilFormatError(f"{path}: {exc}") from None
+    if not np.array_equal(table[:, 0], np.arange(len(table))):
+        raise ef.EmilFormatError(f"{path}: frame column is not 0, 1, 2, ...")
+    return table[:, 1:]
+
+
 def _plain(value):
     if is_dataclass(value):
         return _plain(asdict(value))

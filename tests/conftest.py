@@ -25,3 +25,30 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def tiny_corpus(tmp_path_factory):
+    """A recorded corpus of 2 samples (big_yellow die: push, lift) at 48x36 with the teacher
+    camera and visual features (about a minute on 2 cores), shared by the view and export tests."""
+    from collect.cli import main
+
+    out = tmp_path_factory.mktemp("tiny") / "corpus"
+    assert main(["run", "--out", str(out), "--objects", "big_yellow die", "--actions", "push,lift",
+                 "--trials", "1", "--resolution", "48x36", "--vgg-weights", "random", "--vgg-size", "32",
+                 "--workers", "1", "--quiet"]) == 0
+    return out
+
+
+@pytest.fixture
+def cli_error(capsys):
+    """Run `python -m collect ARGV` expecting exit code 2 and one `error:` line on stderr; returns the line."""
+    from collect.cli import main
+
+    def run(argv: list[str]) -> str:
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: "), err
+        return err[0]
+
+    return run
