@@ -18,7 +18,6 @@ features computed with other settings never mix.
 """
 from __future__ import annotations
 
-import csv
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +26,7 @@ from typing import Iterator
 import numpy as np
 
 from collect import emil_files as ef
-from collect.sample_writer import BOXES_FILE
+from collect.sample_writer import BOXES_FILE, read_boxes
 
 VIEWS: tuple[str, ...] = ("full", "table", "object")
 OBJECT_MARGIN = 1.6
@@ -55,18 +54,12 @@ class VisionSettings:
                 "precision": self.precision}
 
 
-def read_boxes(sample_dir: Path | str) -> tuple[np.ndarray, np.ndarray]:
+def visible_boxes(sample_dir: Path | str) -> tuple[np.ndarray, np.ndarray]:
     """The right-eye boxes [N, 4] (x0, y0, x1, y1, half-open) and whether each is visible [N]."""
-    path = Path(sample_dir) / BOXES_FILE
-    try:
-        with open(path, newline="") as handle:
-            rows = list(csv.DictReader(handle))
-    except OSError as exc:
-        raise ef.EmilFormatError(f"cannot read {path}: {exc.strerror or exc}") from None
-    boxes = np.array([[int(r["x0"]), int(r["y0"]), int(r["x1"]), int(r["y1"])] for r in rows],
-                     dtype=np.int64).reshape(-1, 4)
-    visible = np.array([r["out_of_view"] == "0" for r in rows], dtype=bool)
-    return boxes, visible & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+    table = read_boxes(sample_dir)
+    boxes = table[:, :4]
+    visible = (table[:, 7] == 0) & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+    return boxes, visible
 
 
 def object_squares(boxes: np.ndarray, visible: np.ndarray, width: int,
@@ -112,7 +105,7 @@ def view_batches(sample_dir: Path | str, view: str, size: int,
         for batch in ef.iter_video_batches(video, batch_size):
             yield _resized(batch, size)
         return
-    boxes, visible = read_boxes(sample_dir)
+    boxes, visible = visible_boxes(sample_dir)
     squares = None
     start = 0
     for batch in ef.iter_video_batches(video, batch_size):
