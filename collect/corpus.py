@@ -26,6 +26,7 @@ from pathlib import Path
 
 from collect import emil_files as ef
 from collect.preprocess import derive_seed
+from collect.vision_features import DEFAULT_INPUT_SIZE
 
 STATE_DIR = ".collect"
 SETTINGS_FILE = "settings.json"
@@ -33,7 +34,7 @@ CORPUS_MANIFEST = "manifest.json"
 DEFAULT_TRIALS = 2
 DEFAULT_SEED = 0
 DEFAULT_RESOLUTION = (192, 144)
-DEFAULT_VGG_SIZE = 64
+DEFAULT_VGG_SIZE = DEFAULT_INPUT_SIZE  # 64 px: see the README on what each size costs
 DEFAULT_VGG_VIEW = "object"
 DEFAULT_VGG_PRECISION = "auto"
 TEACHER_PAIRS = 12

@@ -55,6 +55,20 @@ def rebuild_db(corpus: Path | str) -> int:
     return len(rows)
 
 
+def write_vi(sample_dir: Path, vi: np.ndarray) -> None:
+    """Add (or replace) `vi` in a sample's features.npz and refresh its manifest."""
+    if not (sample_dir / ef.FEATURES_FILE).is_file():
+        raise ef.EmilFormatError(f"{sample_dir}: no {ef.FEATURES_FILE} to add 'vi' to")
+    arrays = ef.read_features(sample_dir)
+    t = arrays["sm"].shape[0] if "sm" in arrays else None
+    if t is not None and vi.shape[0] != t:
+        raise ef.EmilFormatError(f"{sample_dir}: video has {vi.shape[0]} frames but the streams "
+                                 f"have {t} rows")
+    arrays["vi"] = vi
+    ef.write_features(sample_dir, arrays)
+    ef.refresh_manifest(sample_dir)
+
+
 _FC6_WORKER: dict = {}
 
 
@@ -94,7 +108,7 @@ def compute_missing_fc6(corpus: Path, dirs: list[Path], vision: VisionSettings, 
 def vision_step(corpus: Path | str, model_loader: Callable, vision: VisionSettings, workers: int = 1,
                 progress: Callable[[str], None] | None = None) -> None:
     """PCA of the corpus's fc6 features and `vi` in every sample (see the module docstring)."""
-    from collect.vision_features import FC6_DIM, VI_DIM, PCAAccumulator, _write_vi, save_pca, VISION_PCA_FILE
+    from collect.vision_features import FC6_DIM, VI_DIM, PCAAccumulator, save_pca, VISION_PCA_FILE
 
     corpus = Path(corpus)
     dirs = ef.list_sample_dirs(corpus)
@@ -111,7 +125,7 @@ def vision_step(corpus: Path | str, model_loader: Callable, vision: VisionSettin
         arrays = ef.read_features(d)
         if "vi" in arrays and np.array_equal(arrays["vi"], vi.astype(np.float32)):
             continue
-        _write_vi(d, vi)
+        write_vi(d, vi)
     save_pca(corpus / VISION_PCA_FILE, pca, vision.weights, vision.size)
 
 

@@ -1,6 +1,6 @@
 """The packed training sets of a corpus: ``packed/original.npz`` (one pair per sample) and
 ``packed/teacher.npz`` (12 pairs per sample: WordNet-synonym phrases with sigma 0.01
-perception noise), in the format of ``collect.packed`` (PACKED_FORMAT.md).
+perception noise), in the format of ``collect.packed`` (its module docstring and the README describe it).
 
 Streams: ``au`` = features.npz ``mfcc``, ``sm`` = the chosen sensorimotor key (``sm`` by
 default, or one of its smoothed versions), ``vi`` = ``vi`` when the corpus has visual

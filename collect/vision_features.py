@@ -4,9 +4,9 @@ reduced to 19 dimensions by a PCA fitted on the whole corpus.
 fc6 here is the 4096-unit output of the first fully connected layer *after its ReLU*:
 the paper takes "the output of the first dense layer after the convolution and pooling
 layers", and in the Keras VGG16 the paper's group used, that layer ('fc1') carries its
-ReLU. Frames are resized (whole frame, no crop; cv2 INTER_AREA when shrinking,
+ReLU. Frames (the view of ``vision_views``) are resized (cv2 INTER_AREA when shrinking,
 INTER_LINEAR when enlarging) to input_size x input_size
-(224 by default) and normalised with the ImageNet mean and std. VGG's adaptive average
+(64 by default, the corpus default) and normalised with the ImageNet mean and std. VGG's adaptive average
 pool makes any input_size >= 32 work; smaller inputs are much cheaper on CPU
 (about 240 ms per frame at 224, 40 ms at 112, 18 ms at 64) but move the features away
 from what the ImageNet weights were trained on.
@@ -31,23 +31,18 @@ coefficient is positive. The corpus's PCA is stored in `<corpus>/vision_pca.npz`
 """
 from __future__ import annotations
 
-import shutil
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 from urllib.parse import urlparse
 
 import numpy as np
 
-from collect.emil_files import (
-    EmilFormatError, iter_video_batches, list_sample_dirs, read_features, refresh_manifest,
-    sha256_file, video_name, write_features, write_npz, FEATURES_FILE,
-)
+from collect.emil_files import EmilFormatError, sha256_file, write_npz
 
 FC6_DIM = 4096
 VI_DIM = 19
-DEFAULT_INPUT_SIZE = 224
+DEFAULT_INPUT_SIZE = 64  # the corpus default (collect.corpus.DEFAULT_VGG_SIZE)
 DEFAULT_BATCH = 32
 PRECISIONS = ("fp32", "bf16")
 MIN_INPUT_SIZE = 32
@@ -292,16 +287,6 @@ def fc6_features(model, frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE
     return np.concatenate(out) if out else np.zeros((0, FC6_DIM), np.float32)
 
 
-def video_fc6(model, video: Path | str, input_size: int = DEFAULT_INPUT_SIZE,
-              batch_size: int = DEFAULT_BATCH) -> np.ndarray:
-    """fc6 of every frame of a video, float32 [N, 4096], decoding in batches."""
-    parts = [fc6_features(model, b, input_size, batch_size)
-             for b in iter_video_batches(video, batch_size)]
-    if not parts:
-        raise EmilFormatError(f"video {video} has no frames")
-    return np.concatenate(parts)
-
-
 # --------------------------------------------------------------------------------------
 # PCA
 # --------------------------------------------------------------------------------------
@@ -418,71 +403,3 @@ def load_pca(path: Path | str) -> StoredPCA:
             return StoredPCA(pca, str(z["weights"]), int(z["input_size"]))
     except (OSError, KeyError, ValueError) as exc:
         raise EmilFormatError(f"cannot read vision PCA {path}: {exc}") from None
-
-
-# --------------------------------------------------------------------------------------
-# Corpus level
-# --------------------------------------------------------------------------------------
-
-def _write_vi(sample_dir: Path, vi: np.ndarray) -> None:
-    if not (sample_dir / FEATURES_FILE).is_file():
-        raise EmilFormatError(f"{sample_dir}: no {FEATURES_FILE} to add 'vi' to")
-    arrays = read_features(sample_dir)
-    t = arrays["sm"].shape[0] if "sm" in arrays else None
-    if t is not None and vi.shape[0] != t:
-        raise EmilFormatError(f"{sample_dir}: video has {vi.shape[0]} frames but the streams "
-                              f"have {t} rows")
-    arrays["vi"] = vi
-    write_features(sample_dir, arrays)
-    refresh_manifest(sample_dir)
-
-
-def add_vision_features(corpus: Path | str, model, weights: str,
-                        input_size: int = DEFAULT_INPUT_SIZE, batch_size: int = 16,
-                        camera: str = "right", sample_dirs: Sequence[Path] | None = None,
-                        n_components: int = VI_DIM) -> StoredPCA:
-    """Fit the corpus's vision PCA and add `vi` [T, 19] to every sample's features.npz.
-
-    Pass 1 computes fc6 of each sample's `<camera>_cam_vision_full.mp4`, caches it as
-    float16 under `<corpus>/.vision-cache/` and accumulates the covariance of those
-    float16 values; pass 2 projects the cached features, writes `vi` and refreshes each
-    manifest; the PCA is saved as `<corpus>/vision_pca.npz` and the cache removed.
-    VGG runs once per frame; memory stays O(4096^2) whatever the corpus size."""
-    corpus = Path(corpus)
-    dirs = list(sample_dirs) if sample_dirs is not None else list_sample_dirs(corpus)
-    if not dirs:
-        raise EmilFormatError(f"{corpus}: no samples to fit the vision PCA on")
-    cache = corpus / ".vision-cache"
-    cache.mkdir(exist_ok=True)
-    try:
-        acc = PCAAccumulator(FC6_DIM)
-        cached = []
-        for i, d in enumerate(dirs):
-            feats = video_fc6(model, d / video_name(camera), input_size, batch_size)
-            feats = feats.astype(np.float16)
-            path = cache / f"{i}.npy"
-            np.save(path, feats)
-            acc.update(feats)
-            cached.append(path)
-        pca = acc.fit(n_components)
-        for d, path in zip(dirs, cached):
-            _write_vi(Path(d), pca.transform(np.load(path)))
-        save_pca(corpus / VISION_PCA_FILE, pca, weights, input_size)
-    finally:
-        shutil.rmtree(cache, ignore_errors=True)
-    return StoredPCA(pca, weights, input_size)
-
-
-def project_sample(sample_dir: Path | str, model, weights: str, stored: StoredPCA,
-                   batch_size: int = 16, camera: str = "right") -> np.ndarray:
-    """Add `vi` to a (new) sample with the corpus's stored PCA; returns vi [T, 19].
-    `weights` (load_fc6_model's description) must be the one the PCA was fitted with."""
-    if stored.weights != weights:
-        raise VisionWeightsError(f"the corpus's vision PCA was fitted on fc6 of "
-                                 f"{stored.weights!r}, not {weights!r}")
-    sample_dir = Path(sample_dir)
-    feats = video_fc6(model, sample_dir / video_name(camera), stored.input_size, batch_size)
-    vi = stored.pca.transform(feats.astype(np.float16))
-    _write_vi(sample_dir, vi)
-    return vi
-

@@ -145,7 +145,10 @@ def test_features_with_other_settings_change_vi_and_are_recorded(one_worker, tmp
     assert len(caches) == 2 and any(c.startswith("full-32px-fp32-") for c in caches)
     # a run with the old settings into this corpus is refused before any work
     assert run(out, "--workers", "1") == 2
-    assert main(["features", str(out), "--vgg-view", "sideways"]) == 2
+    with pytest.raises(SystemExit) as exit_info:
+        main(["features", str(out), "--vgg-view", "sideways"])
+    assert exit_info.value.code == 2
+    assert main(["features", str(tmp_path / "nothing-here")]) == 2
 
 
 def test_verify_reports_corruption(one_worker, tmp_path, capsys):

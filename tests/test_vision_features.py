@@ -254,22 +254,24 @@ def write_tiny_sample(corpus, number: int, n: int, seed: int):
                            features=feats)
 
 
-def test_corpus_vision_features_fit_pca_and_extend_every_sample(tmp_path, model):
+def test_corpus_vision_step_fits_pca_and_extends_every_sample(tmp_path, model):
+    from collect.finalize import vision_step
+    from collect.sample_writer import fc6_cache_path
+    from collect.vision_views import VisionSettings
+
     dirs = [write_tiny_sample(tmp_path, i, 12, i) for i in range(2)]
-    stored = vf.add_vision_features(tmp_path, model, "random:seed=0", input_size=SIZE, batch_size=8)
+    vision = VisionSettings("random:seed=0", "full", SIZE, "fp32")
+    vision_step(tmp_path, lambda: model, vision)
+    stored = vf.load_pca(tmp_path / vf.VISION_PCA_FILE)
     assert stored.pca.components.shape == (vf.VI_DIM, vf.FC6_DIM)
-    assert vf.load_pca(tmp_path / vf.VISION_PCA_FILE).weights == "random:seed=0"
-    assert not (tmp_path / ".vision-cache").exists()
+    assert (stored.weights, stored.input_size) == ("random:seed=0", SIZE)
     for d in dirs:
         feats = ef.read_features(d)
         assert feats["vi"].shape == (12, vf.VI_DIM)
         assert ef.read_manifest(d)["files"] == ef.file_checksums(d)  # manifest refreshed
+        fc6 = vf.fc6_features(model, ef.read_video(d / "right_cam_vision_full.mp4"), SIZE)
+        cached = np.load(fc6_cache_path(tmp_path, vision, "push", int(d.name)))
+        np.testing.assert_allclose(cached, fc6.astype(np.float16), rtol=1e-3, atol=1e-3)
+        np.testing.assert_allclose(feats["vi"], stored.pca.transform(cached), atol=1e-4)
     both = np.concatenate([ef.read_features(d)["vi"] for d in dirs])
     np.testing.assert_allclose(both.mean(0), 0, atol=1e-3)  # fitted on exactly these frames
-
-    new = write_tiny_sample(tmp_path, 2, 12, 7)
-    vi = vf.project_sample(new, model, "random:seed=0", vf.load_pca(tmp_path / vf.VISION_PCA_FILE))
-    fc6 = vf.fc6_features(model, ef.read_video(new / "right_cam_vision_full.mp4"), SIZE)
-    np.testing.assert_allclose(vi, stored.pca.transform(fc6.astype(np.float16)), atol=1e-4)
-    with pytest.raises(vf.VisionWeightsError, match="fitted on"):
-        vf.project_sample(new, model, "imagenet:IMAGENET1K_V1", stored)
