@@ -247,6 +247,12 @@ def check_vgg_weights(weights: str) -> None:
     if not Path(weights).is_file():
         raise PlanError(f"--vgg-weights {weights!r}: no such file; allowed are auto, imagenet, random "
                         f"or an existing VGG16 state-dict file")
+    from collect.vision_features import VisionWeightsError, load_fc6_model
+
+    try:  # a malformed file is refused here, not by every worker after the run has started
+        load_fc6_model(weights)
+    except VisionWeightsError as exc:
+        raise PlanError(f"--vgg-weights {weights!r}: {str(exc).splitlines()[0]}") from None
 
 
 def resolve_vgg_weights(weights: str) -> str:

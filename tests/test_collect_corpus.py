@@ -55,8 +55,12 @@ def run_cli(capsys, *args):
     (["--vgg-weights", "/nonexistent/vgg16.pth"], "no such file"),
     (["--vgg-size", "16"], "--vgg-size 16"),
     (["--renderer", "vulkan"], "--renderer 'vulkan'"),
+    (["--vgg-weights", "MALFORMED"], "cannot load"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, message):
+    if "MALFORMED" in args:  # a file that exists but is no state dict: refused before any work
+        (tmp_path / "bad.pth").write_bytes(b"these are not VGG16 weights")
+        args = [str(tmp_path / "bad.pth") if a == "MALFORMED" else a for a in args]
     out = tmp_path / "c"
     code, err = run_cli(capsys, "--out", str(out), *args)
     assert code == 2
