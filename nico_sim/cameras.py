@@ -818,11 +818,12 @@ def _fill_convex(canvas: np.ndarray, xy: np.ndarray, origin: np.ndarray) -> None
     cols = np.arange(c0, c1 + 1, dtype=float)[None, :]
     rows = np.arange(r0, r1 + 1, dtype=float)[:, None]
     a, b = hull, np.roll(hull, -1, axis=0)
-    inside = np.ones((len(rows), cols.shape[1]), bool)
     sign = np.sign(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1])) or 1.0
-    for (ax, ay), (bx, by) in zip(a, b):
-        inside &= sign * ((bx - ax) * (rows - ay) - (by - ay) * (cols - ax)) >= -1e-9
-    canvas[r0:r1 + 1, c0:c1 + 1] |= inside
+    # every edge's half-plane test at once ([edge, row, column]), element for element the
+    # arithmetic of one edge at a time
+    (ax, ay), (bx, by) = (v.T[:, :, None, None] for v in (a, b))
+    side = sign * ((bx - ax) * (rows - ay) - (by - ay) * (cols - ax))
+    canvas[r0:r1 + 1, c0:c1 + 1] |= (side >= -1e-9).all(axis=0)
 
 
 def project_silhouette(bc, body_id: int, camera: CameraView, near: float = NEAR,

@@ -21,6 +21,13 @@ HAND_MATERIAL = MATERIALS["plastic_hollow"].scaled(0.06)
 _STALL = np.array([ub.MX64_EFFORT if MOTORS[m].servo == MX64 else ub.HAND_EFFORT for m in EMIL_MOTORS])
 # the link whose frame sits at each motor (finger motors sit in the palm)
 _MOTOR_LINK = {m: ("r_palm" if MOTORS[m].is_finger else None) for m in EMIL_MOTORS}
+_ZERO3 = np.zeros(3)
+
+
+def _plus_cross(v, w, d) -> tuple[float, float, float]:
+    """v + w x d on plain floats, term for term as ``v + np.cross(w, d)`` (a tenth of its cost)."""
+    return (v[0] + (w[1] * d[2] - w[2] * d[1]), v[1] + (w[2] * d[0] - w[0] * d[2]),
+            v[2] + (w[0] * d[1] - w[1] * d[0]))
 
 
 class Ears:
@@ -58,12 +65,10 @@ class Ears:
             return ()
         groups: dict[tuple, list] = {}
         for c in pts:
-            if c[2] == body:
-                continue
-            groups.setdefault((c[3], c[2], c[4]), []).append(c)
-        lin, ang = bc.getBaseVelocity(body)
-        com = np.array(bc.getBasePositionAndOrientation(body)[0])
-        v_obj, w_obj = np.array(lin), np.array(ang)
+            if c[2] != body:
+                groups.setdefault((c[3], c[2], c[4]), []).append(c)
+        v_obj, w_obj = bc.getBaseVelocity(body)
+        com = bc.getBasePositionAndOrientation(body)[0]
         out = []
         for (link_a, other, link_b), cs in groups.items():
             f = np.array([c[9] for c in cs])
@@ -71,12 +76,12 @@ class Ears:
             pos = np.array([c[6] for c in cs])
             p = (f[:, None] * pos).sum(axis=0) / total if total > 1e-9 else pos.mean(axis=0)
             normal = np.array(cs[0][7])
-            v_a = v_obj + np.cross(w_obj, p - com)
+            v_a = np.array(_plus_cross(v_obj, w_obj, [a - b for a, b in zip(p.tolist(), com)]))
             if other == self.world.table:
-                v_b, material = np.zeros(3), TABLE_MATERIAL
+                v_b, material = _ZERO3, TABLE_MATERIAL
             else:
                 st = bc.getLinkState(other, link_b, computeLinkVelocity=1) if link_b >= 0 else None
-                v_b = np.array(st[6]) if st is not None else np.zeros(3)
+                v_b = np.array(st[6]) if st is not None else _ZERO3
                 material = HAND_MATERIAL
             rel = v_a - v_b
             slip = float(np.linalg.norm(rel - (rel @ normal) * normal))
