@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .cameras import Box, CameraSettings, EyeCameras, TeacherCamera
+from .clip import Clip
 from .episode import EpisodeRecord, run_episode
 from .hearing import Ears
 from .objects.builder import BuiltObject
@@ -43,7 +44,7 @@ class Recording:
     audio_lead_s: float
     camera_record: dict
     table_crops: dict[str, tuple[int, int, int, int]]
-    seconds: dict[str, float]  # wall time by stage: physics, render, audio
+    seconds: dict[str, float]  # wall time by stage: render (cameras), box (ground truth), audio, physics (the rest)
 
 
 def record_sample(object_name: str, action: str, seed: int, settings: RecordingSettings | None = None) -> Recording:
@@ -53,9 +54,12 @@ def record_sample(object_name: str, action: str, seed: int, settings: RecordingS
     with World(seed=0, renderer=settings.camera.renderer) as world:
         eyes = EyeCameras(world.bc, world.robot, settings.camera, world.marked_spot)
         teacher = TeacherCamera(world.bc, settings.camera) if settings.teacher else None
-        left, right, teach, boxes = [], [], [], []
+        shape = (settings.camera.height, settings.camera.width)
+        left, right, teach = Clip(*shape), Clip(*shape), Clip(*shape)
+        boxes = []
         state: dict = {}
         render_s = [0.0]
+        box_s = [0.0]
         audio_s = [0.0]
 
         def on_object(obj: BuiltObject) -> None:
@@ -71,14 +75,14 @@ def record_sample(object_name: str, action: str, seed: int, settings: RecordingS
 
         def on_frame(_k: int) -> None:
             t = time.perf_counter()
-            lf = eyes.render("left")
-            rf = eyes.render("right")
-            left.append(lf.rgb)
-            right.append(rf.rgb)
-            boxes.append(eyes.object_box(rf, state["obj"].body))
+            eyes.render("left", out=left.next_slot())
+            rf = eyes.render("right", out=right.next_slot())
             if teacher is not None:
-                teach.append(teacher.render().rgb)
-            render_s[0] += time.perf_counter() - t
+                teacher.render(out=teach.next_slot())
+            t_box = time.perf_counter()
+            boxes.append(eyes.object_box(rf, state["obj"].body))
+            render_s[0] += t_box - t
+            box_s[0] += time.perf_counter() - t_box
 
         episode = run_episode(world, object_name, action, seed, on_object=on_object, on_step=on_step,
                               on_frame=on_frame)
@@ -90,8 +94,9 @@ def record_sample(object_name: str, action: str, seed: int, settings: RecordingS
         audio = state["ears"].render()
         audio_s[0] += time.perf_counter() - t
     total = time.perf_counter() - t_start
-    seconds = {"render": render_s[0], "audio": audio_s[0], "physics": total - render_s[0] - audio_s[0]}
+    seconds = {"render": render_s[0], "box": box_s[0], "audio": audio_s[0],
+               "physics": total - render_s[0] - box_s[0] - audio_s[0]}
     return Recording(
-        episode, np.stack(left), np.stack(right), np.stack(teach) if teach else None, boxes, audio,
+        episode, left.frames(), right.frames(), teach.frames() if len(teach) else None, boxes, audio,
         episode.lead_s, camera_record, crops, seconds,
     )

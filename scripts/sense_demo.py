@@ -64,7 +64,7 @@ def main() -> int:
         secs = len(rec.audio) / SR
         rms = 20 * np.log10(np.sqrt(np.mean(rec.audio.astype(np.float64) ** 2)))
         print(f"{action:6s} {ep.n_frames} frames, {secs:.1f} s audio (RMS {rms:.1f} dBFS, peak {np.abs(rec.audio).max():.2f}); "
-              f"render {1000 * rec.seconds['render'] / ep.n_frames:.1f} ms/frame (2 eyes + teacher + box), "
+              f"render {1000 * (rec.seconds['render'] + rec.seconds['box']) / ep.n_frames:.1f} ms/frame (2 eyes + teacher + box), "
               f"audio {rec.seconds['audio'] / secs:.3f} s per s of audio; {ep.outcome.reason}")
     print(f"wrote {args.out}/")
     return 0
