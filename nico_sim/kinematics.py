@@ -29,8 +29,8 @@ BASE_LINK = "chair"
 
 
 def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
-    x, y, z = axis
-    c, s = np.cos(angle), np.sin(angle)
+    x, y, z = (float(v) for v in axis)  # plain floats: the same arithmetic, a third of numpy scalars' cost
+    c, s = float(np.cos(angle)), float(np.sin(angle))
     C = 1.0 - c
     return np.array(
         [
@@ -172,32 +172,39 @@ class ArmKinematics:
                 errs.append(miss)
         return np.array(rows).reshape(-1, 6), np.array(errs)
 
-    def _step(self, q, free, target, forward, down, floor_z, w, lam) -> np.ndarray:
-        """Task-priority step: position (and floor clearance) first, orientation in their null
-        space; joints not in ``free`` (pinned at a limit) get no share of it."""
+    def _linearise(self, q, target, forward, down, floor_z) -> tuple:
+        """What a step needs from the pose ``q``: the Jacobian, the position error, the floor
+        rows and errors, the orientation errors (it depends on ``q`` only, so the retries of
+        one iteration share it)."""
         frames, tool = self.frames(q)
         _, J = self._jacobian(q, frames, tool)
-        J = J * free[None, :]
-        rows, err = [J[:3]], [target - tool[:3, 3]]
-        if floor_z is not None:
-            fr, fe = self._floor_rows(frames, floor_z)
-            if len(fe):
-                rows.append(fr * free[None, :])
-                err.append(fe)
-        A, e = np.vstack(rows), np.concatenate(err)
-        A_pinv = A.T @ np.linalg.inv(A @ A.T + lam * lam * np.eye(A.shape[0]))
-        dq = A_pinv @ e
+        fr, fe = self._floor_rows(frames, floor_z) if floor_z is not None else (None, ())
         eo = []
         for want, col in ((forward, 2), (down, 1)):
             if want is not None:
                 want_n = np.asarray(want, float) / np.linalg.norm(want)
                 eo.append(_cross(tool[:3, col], want_n))
+        return J, target - tool[:3, 3], fr, fe, eo
+
+    def _step(self, lin: tuple, free, w, lam) -> np.ndarray:
+        """Task-priority step from a linearisation: position (and floor clearance) first,
+        orientation in their null space; joints not in ``free`` (pinned at a limit) get no
+        share of it."""
+        J, e_pos, fr, fe, eo = lin
+        J = J * free[None, :]
+        rows, err = [J[:3]], [e_pos]
+        if len(fe):
+            rows.append(fr * free[None, :])
+            err.append(fe)
+        A, e = np.vstack(rows), np.concatenate(err)
+        A_pinv = A.T @ np.linalg.inv(A @ A.T + _scaled_eye(lam * lam, A.shape[0]))
+        dq = A_pinv @ e
         if eo:
             Jo = np.vstack([J[3:]] * len(eo)) * w
             e_o = np.concatenate(eo) * w
-            N = np.eye(6) - A_pinv @ A
+            N = _scaled_eye(1.0, 6) - A_pinv @ A
             JoN = Jo @ N
-            dq2 = JoN.T @ np.linalg.solve(JoN @ JoN.T + 0.05 * np.eye(JoN.shape[0]), e_o - Jo @ dq)
+            dq2 = JoN.T @ np.linalg.solve(JoN @ JoN.T + _scaled_eye(0.05, JoN.shape[0]), e_o - Jo @ dq)
             dq = dq + N @ dq2
         return dq
 
@@ -206,8 +213,9 @@ class ArmKinematics:
         lam = 0.01
         for _ in range(iterations):
             free = np.ones(6, bool)
+            lin = self._linearise(q, target, forward, down, floor_z)
             for _ in range(3):  # joints pinned at a limit and pushed outward drop out of the solve
-                dq = self._step(q, free.astype(float), target, forward, down, floor_z, w, lam) * free
+                dq = self._step(lin, free.astype(float), w, lam) * free
                 out = ((q + dq < self.lower) & (dq < 0)) | ((q + dq > self.upper) & (dq > 0))
                 if not (out & free).any():
                     break
@@ -229,6 +237,14 @@ class ArmKinematics:
             _, fe = self._floor_rows(frames, floor_z)
             floor_miss = float(fe.max()) if len(fe) else 0.0
         return IKResult(q, pos_err, dir_err), floor_miss
+
+
+@lru_cache(maxsize=16)
+def _scaled_eye(scale: float, n: int) -> np.ndarray:
+    """``scale * np.eye(n)``, made once (read-only)."""
+    out = scale * np.eye(n)
+    out.setflags(write=False)
+    return out
 
 
 @lru_cache(maxsize=1)

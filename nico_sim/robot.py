@@ -9,6 +9,7 @@ and the motor's torque reading (the sum over its segments) shows the resistance.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from typing import Mapping
 
 import numpy as np
@@ -46,6 +47,10 @@ class Robot:
             self.link_index[info[12].decode()] = i
         self._motor_joints = {m: [self.joint_index[j] for j in MOTORS[m].joints] for m in EMIL_MOTORS}
         self._all_joints = [i for m in EMIL_MOTORS for i in self._motor_joints[m]]
+        # each motor's span of _all_joints and joint limits, in EMIL order (for read)
+        ends = np.cumsum([len(self._motor_joints[m]) for m in EMIL_MOTORS]).tolist()
+        self._read_spans = [(b - len(self._motor_joints[m]), b, MOTORS[m].lower, MOTORS[m].upper)
+                            for m, b in zip(EMIL_MOTORS, ends)]
         # how a motor's torque is shared among the joints it drives: a tendon pulls the
         # distal segment harder than the proximal one (a larger moment arm there), which keeps
         # a fingertip pressed on an object from being bent back by its own proximal segment
@@ -93,25 +98,19 @@ class Robot:
         """Positions (rad), velocities (rad/s) and applied torques (N m) of the 10 motors.
 
         A finger motor reads the mean curl and mean speed of its segments and the sum of
-        their torques.
+        their torques. All joints come from one ``getJointStates`` call.
         """
-        states = self._states()
-        pos = np.empty(len(EMIL_MOTORS))
-        vel = np.empty(len(EMIL_MOTORS))
-        tau = np.empty(len(EMIL_MOTORS))
-        k = 0
-        for i, m in enumerate(EMIL_MOTORS):
-            n = len(self._motor_joints[m])
-            s = states[k : k + n]
-            k += n
-            if n > 1:  # a tendon motor reads its tendon's excursion: segments count within their stops
+        pos_all, vel_all, _, tau_all = zip(*self._states())
+        pos, vel, tau = [], [], []
+        for a, b, lo, hi in self._read_spans:
+            if b - a > 1:  # a tendon motor reads its tendon's excursion: segments count within their stops
                 # (PyBullet's soft joint limits let a pressed segment overshoot its stop slightly)
-                pos[i] = sum(min(max(x[0], MOTORS[m].lower), MOTORS[m].upper) for x in s) / n
+                pos.append(sum(min(max(x, lo), hi) for x in pos_all[a:b]) / (b - a))
             else:
-                pos[i] = s[0][0]
-            vel[i] = sum(x[1] for x in s) / n
-            tau[i] = sum(x[3] for x in s)
-        return pos, vel, tau
+                pos.append(pos_all[a])
+            vel.append(sum(vel_all[a:b]) / (b - a))
+            tau.append(sum(tau_all[a:b]))
+        return np.array(pos), np.array(vel), np.array(tau)
 
     def joint_angles(self, names: tuple[str, ...]) -> np.ndarray:
         return np.array([self.bc.getJointState(self.body, self.joint_index[n])[0] for n in names])
@@ -143,11 +142,18 @@ class Robot:
     def home_pose(self, marked_spot: np.ndarray) -> dict[str, float]:
         """EMIL's start pose: right hand open, resting on the table, eyes on the marked spot."""
         target = np.asarray(marked_spot, float) + np.array(HOME_HAND_OFFSET)
-        res = arm_kinematics().ik(target, forward=(1.0, 0.0, -0.15), down=(0.0, 0.0, -1.0), seed=1)
-        pose = dict(zip(ARM_JOINTS, (float(x) for x in res.q)))
+        pose = dict(zip(ARM_JOINTS, _home_arm(tuple(target.tolist()))))
         pose.update({"r_indexfingers_x": 0.0, "r_thumb_x": 0.0})
         pose.update(self.head_goal_towards(marked_spot))
         return pose
+
+
+@lru_cache(maxsize=8)
+def _home_arm(target: tuple[float, float, float]) -> tuple[float, ...]:
+    """The home pose's arm angles for a hand target: solved once per process (every World
+    asks for the same one)."""
+    res = arm_kinematics().ik(np.array(target), forward=(1.0, 0.0, -0.15), down=(0.0, 0.0, -1.0), seed=1)
+    return tuple(float(x) for x in res.q)
 
 
 class TendonShafts:
