@@ -1,18 +1,25 @@
 """Benchmark of the corpus command, per sample at the default settings (prints figures, no
 assertions).
 
-For each sample: seconds in physics (+IK, episode), rendering (both eyes + teacher),
-audio synthesis (from record_sample), MFCC and sensorimotor preprocessing, VGG16 fc6
-(at --vgg-size), and writing the sample folder; the ratio of the whole except VGG to a
-render-only loop of the same frames (both eyes, plus teacher, in a fresh World without
-physics) measured in the same run; peak memory of this process (one worker does the
-same work). Then a projection of the default `make collect` (240 samples) on --cores.
+For each sample: seconds in physics (+IK, episode), rendering (both eyes + teacher), the
+ground-truth box, audio synthesis (from record_sample), MFCC and sensorimotor
+preprocessing, VGG16 fc6 (at --vgg-size), and writing the sample folder; the ratio of the
+whole except VGG to a render-only loop of the same frames (both eyes, plus teacher, in a
+fresh World without physics) measured in the same run; peak memory of this process (one
+worker does the same work). Then a projection of the default `make collect` (240 samples)
+on --cores. Per-process set-up (URDF parse, home pose, canonical grasp) is warmed up
+first, as a worker pays it once for all its samples. ``--profile`` adds a cProfile of the
+first sample's recording, grouped into the stages of issue #12 (cProfile's overhead
+inflates the Python-heavy stages; compare profiles with profiles only).
 
-    .venv/bin/python bench/bench_collect.py [--samples 1] [--resolution 192x144] [--vgg-size 64] [--cores 2]
+    .venv/bin/python bench/bench_collect.py [--samples 1] [--repeats 1] [--resolution 192x144] [--vgg-size 64]
+                                            [--cores 2] [--profile]
 """
 from __future__ import annotations
 
 import argparse
+import cProfile
+import pstats
 import resource
 import shutil
 import tempfile
@@ -27,11 +34,42 @@ from collect.corpus import make_plan
 from collect.preprocess import mfcc_frames, sensorimotor_stream, smoothed_streams
 from collect.sample_writer import synced_rows, write_recording
 from collect.vision_features import fc6_features, load_fc6_model
+from nico_sim.actions import ObjectFrame, plan as plan_action
 from nico_sim.cameras import CameraSettings, EyeCameras, TeacherCamera
+from nico_sim.kinematics import ARM_JOINTS
 from nico_sim.recording import RecordingSettings, record_sample
 from nico_sim.world import World
 
 CASES = [("big_yellow die", "push"), ("blue_plush ball", "lift"), ("red car", "scoot"), ("yellow duck", "pull")]
+# issue #12's stages of a recording: (name, functions whose cumulative time it is)
+PROFILE_STAGES = (
+    ("getCameraImage", ("cameras.py", "render_frame")),
+    ("physics steps", ("world.py", "step")),
+    ("IK planning", ("plan.py", "plan"), ("robot.py", "home_pose")),
+    ("hearing + synthesis", ("hearing.py", "step"), ("hearing.py", "render")),
+    ("  of it contacts", ("hearing.py", "_contacts")),
+    ("ground-truth box", ("cameras.py", "object_box")),
+    ("motor reads", ("robot.py", "read")),
+    ("touch", ("touch.py", "update")),
+)
+
+
+def warm_up() -> None:
+    """Pay the per-process set-up a worker pays once: URDF parse, home pose, canonical grasp."""
+    with World(seed=0) as world:
+        spot = world.marked_spot
+        box = ObjectFrame(spot + (-0.02, -0.02, 0.0), spot + (0.02, 0.02, 0.04), float(spot[2]))
+        plan_action("push", box, world.robot.joint_angles(ARM_JOINTS), seed=0)
+
+
+def profile_stages(stats: pstats.Stats) -> dict[str, float]:
+    """Cumulative seconds of each of PROFILE_STAGES in a profile (a name found twice in a file,
+    as a method calling the module function, counts once: the larger)."""
+    out = {}
+    for name, *funcs in PROFILE_STAGES:
+        out[name] = sum(max((ct for (path, _line, fn), (_cc, _nc, _tt, ct, _callers) in stats.stats.items()
+                             if path.endswith(f) and fn == g), default=0.0) for f, g in funcs)
+    return out
 
 
 def render_only(settings: CameraSettings, n_frames: int, teacher: bool) -> float:
@@ -55,6 +93,8 @@ def main() -> None:
     ap.add_argument("--vgg-size", type=int, default=64)
     ap.add_argument("--cores", type=int, default=2)
     ap.add_argument("--corpus-samples", type=int, default=240)
+    ap.add_argument("--repeats", type=int, default=1, help="record each sample this often, report the least times")
+    ap.add_argument("--profile", action="store_true", help="cProfile the first sample's recording by stage")
     args = ap.parse_args()
     torch.set_num_threads(1)  # as in a worker
     tmp = Path(tempfile.mkdtemp(prefix="bench-collect-"))
@@ -68,41 +108,61 @@ def main() -> None:
         # warm up librosa and torch so the first sample's figures carry no import/JIT cost
         mfcc_frames(np.zeros((48000, 2), np.float32), ef.WAV_SAMPLE_RATE, 10, 0.1)
         fc6_features(model, np.zeros((2, 48, 64, 3), np.uint8), args.vgg_size)
+        warm_up()
         rows = []
+        profile = None
         for obj, action in CASES[:args.samples]:
             job = jobs[(obj, action)]
-            rec = record_sample(obj, action, job.seed, RecordingSettings(camera=cam, teacher=True, audio=True))
-            n = rec.episode.n_frames
-            data = synced_rows(rec, 0.5)
-            t = time.perf_counter()
-            mfcc_frames(rec.audio, ef.WAV_SAMPLE_RATE, n, rec.audio_lead_s)
-            t_mfcc = time.perf_counter() - t
-            t = time.perf_counter()
-            smoothed_streams(sensorimotor_stream(data))
-            t_sm = time.perf_counter() - t
+            rec_settings = RecordingSettings(camera=cam, teacher=True, audio=True)
+            if args.profile and profile is None:
+                prof = cProfile.Profile()
+                prof.enable()
+                record_sample(obj, action, job.seed, rec_settings)
+                prof.disable()
+                profile = (f"{action} {obj}", profile_stages(pstats.Stats(prof)), pstats.Stats(prof).total_tt)
+            reps = []
+            for r in range(args.repeats):  # the machine is shared: each figure is the least of its repeats
+                rec = record_sample(obj, action, job.seed, rec_settings)
+                n = rec.episode.n_frames
+                data = synced_rows(rec, 0.5)
+                t = time.perf_counter()
+                mfcc_frames(rec.audio, ef.WAV_SAMPLE_RATE, n, rec.audio_lead_s)
+                t_mfcc = time.perf_counter() - t
+                t = time.perf_counter()
+                smoothed_streams(sensorimotor_stream(data))
+                t_sm = time.perf_counter() - t
+                t = time.perf_counter()
+                # files + features.npz (MFCC, sm again)
+                write_recording(plan.out / f"repeat{r}", job, rec, settings, fc6_model=None)
+                t_write = max(0.0, time.perf_counter() - t - t_mfcc - t_sm)  # the files alone
+                t_floor = render_only(cam, n, teacher=True)
+                s = rec.seconds
+                box = s.get("box", 0.0)  # older recordings counted the box in "render"
+                whole = s["physics"] + s["render"] + box + s["audio"] + t_mfcc + t_sm + t_write
+                reps.append(dict(physics=s["physics"], render=s["render"], box=box, audio=s["audio"], mfcc=t_mfcc,
+                                 sm=t_sm, write=t_write, whole=whole, floor=t_floor))
             t = time.perf_counter()
             fc6_features(model, rec.right, args.vgg_size)
             t_vgg = time.perf_counter() - t
-            t = time.perf_counter()
-            write_recording(plan.out, job, rec, settings, fc6_model=None)  # files + features.npz (MFCC, sm again)
-            t_write = max(0.0, time.perf_counter() - t - t_mfcc - t_sm)  # the files alone
-            t_floor = render_only(cam, n, teacher=True)
-            s = rec.seconds
-            whole = s["physics"] + s["render"] + s["audio"] + t_mfcc + t_sm + t_write
-            rows.append(dict(sample=f"{action} {obj}", frames=n, physics=s["physics"], render=s["render"],
-                             audio=s["audio"], mfcc=t_mfcc, sm=t_sm, vgg=t_vgg, write=t_write, whole=whole,
-                             floor=t_floor))
+            rows.append(dict(sample=f"{action} {obj}", frames=n, vgg=t_vgg, **{k: min(x[k] for x in reps) for k in reps[0]}))
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    cols = ("frames", "physics", "render", "audio", "mfcc", "sm", "vgg", "write", "whole", "floor")
+    cols = ("frames", "physics", "render", "box", "audio", "mfcc", "sm", "vgg", "write", "whole", "floor")
     print(f"per sample at {args.resolution} (tiny renderer, teacher camera on), VGG input {args.vgg_size} px, "
-          f"1 torch thread; seconds (whole = all but VGG; floor = render-only loop of the same frames)")
+          f"1 torch thread; seconds, least of {args.repeats} repeat(s) each (whole = all but VGG; "
+          f"floor = render-only loop of the same frames)")
     print(f"{'sample':28s} " + " ".join(f"{c:>8s}" for c in cols) + "   ratio")
     for r in rows:
         print(f"{r['sample']:28s} " + " ".join(f"{r[c]:8.2f}" if c != "frames" else f"{r[c]:8d}" for c in cols)
               + f"   {r['whole'] / r['floor']:5.2f}x")
     mean = {c: float(np.mean([r[c] for r in rows])) for c in cols}
+    print(f"all but VGG over the render-only floor, all samples: {sum(r['whole'] for r in rows) / sum(r['floor'] for r in rows):.2f}x")
+    if profile is not None:
+        name, stages, total = profile
+        print(f"cProfile of recording {name} (a separate run; {total:.1f} s under the profiler):")
+        for stage, sec in stages.items():
+            print(f"  {stage:22s} {sec:6.2f} s")
     per_frame_vgg = sum(r["vgg"] for r in rows) / sum(r["frames"] for r in rows)
     print(f"VGG16 fc6 at {args.vgg_size} px: {1000 * per_frame_vgg:.1f} ms per frame")
     print(f"peak memory of this process (= one worker): {peak:.0f} MB")

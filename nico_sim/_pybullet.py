@@ -35,4 +35,17 @@ with c_output_silenced():
     import pybullet as p
 from pybullet_utils import bullet_client
 
-__all__ = ["bullet_client", "c_output_silenced", "p"]
+
+
+class BulletClient(bullet_client.BulletClient):
+    """pybullet_utils' client with its bound functions kept: the stock one builds a new
+    ``functools.partial`` on every attribute access (a few microseconds, ~50k times a sample)."""
+
+    def __getattr__(self, name):
+        attribute = super().__getattr__(name)
+        if name != "disconnect":  # disconnect marks the client closed each time it is fetched
+            self.__dict__[name] = attribute
+        return attribute
+
+
+__all__ = ["BulletClient", "bullet_client", "c_output_silenced", "p"]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import urdf_builder as ub
-from ._pybullet import bullet_client, c_output_silenced, p
+from ._pybullet import BulletClient, c_output_silenced, p
 from .robot import Robot
 
 TIME_STEP = 1.0 / 240.0
@@ -32,7 +32,7 @@ class World:
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
         with c_output_silenced():
-            self.bc = bullet_client.BulletClient(connection_mode=p.DIRECT)
+            self.bc = BulletClient(connection_mode=p.DIRECT)
         _open_worlds += 1
         self._closed = False
         self.renderer = renderer
