@@ -3,20 +3,24 @@
 ``Clip(height, width)`` hands out the next frame's slot (``next_slot``, uint8 [H, W, 3]) for
 the renderer to write into, and ``frames()`` is the clip so far, [N, H, W, 3], without the
 copy that stacking per-frame images costs. The array is reserved for ``capacity`` frames
-up front (memory the clip never writes is never touched) and doubles if a clip runs longer.
+up front (at most ``RESERVE_BYTES``; memory the clip never writes is never touched) and
+doubles if a clip runs longer.
 """
 from __future__ import annotations
 
 import numpy as np
 
 CAPACITY = 1024  # frames reserved: 34 s at 30 fps, longer than any EMIL episode
+RESERVE_BYTES = 256 << 20  # but no more than this up front (large images start smaller and grow)
 
 
 class Clip:
     """Frames of one camera, in place."""
 
     def __init__(self, height: int, width: int, capacity: int = CAPACITY):
-        self._buffer = np.empty((max(1, int(capacity)), int(height), int(width), 3), np.uint8)
+        frame_bytes = 3 * int(height) * int(width)
+        n = max(1, min(int(capacity), RESERVE_BYTES // frame_bytes))
+        self._buffer = np.empty((n, int(height), int(width), 3), np.uint8)
         self._n = 0
 
     def __len__(self) -> int:

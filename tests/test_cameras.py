@@ -280,3 +280,13 @@ def test_egl_renders_and_is_recorded_or_refuses_clearly():
             cam.EyeCameras(w.bc, w.robot, cam.CameraSettings(renderer="tiny"))
     finally:
         ctx.__exit__(None, None, None)
+
+
+def test_a_frame_rendered_into_a_given_array_is_that_array_with_the_same_pixels(scene):
+    w, eyes, _box = scene
+    plain = eyes.render("right")
+    out = np.zeros_like(plain.rgb)
+    into = eyes.render("right", out=out)
+    assert into.rgb is out and np.array_equal(out, plain.rgb) and np.array_equal(into.seg, plain.seg)
+    with pytest.raises(ValueError, match="out of shape"):
+        eyes.render("left", out=np.zeros((4, 4, 3), np.uint8))
