@@ -779,10 +779,12 @@ def _body_parts(bc, body: int, shapes) -> tuple[_Part, ...]:
 
 
 class _OutlineCache:
-    """Outline parts per body, rebuilt when the body's visual shapes change."""
+    """Outline parts per body, rebuilt when the body's visual shapes change; and each body's
+    last silhouette with what it was computed from (``project_silhouette``)."""
 
     def __init__(self):
         self._cache: dict[int, tuple[tuple, tuple[_Part, ...], tuple]] = {}
+        self.last: dict[int, tuple] = {}
 
     def parts(self, bc, body: int) -> tuple[tuple[_Part, ...], tuple[np.ndarray, np.ndarray]]:
         """The body's parts and its base's inertial frame in the base link frame."""
@@ -835,48 +837,86 @@ def _fill_convex(canvas: np.ndarray, xy: np.ndarray, origin: np.ndarray) -> None
     canvas[r0:r1 + 1, c0:c1 + 1] |= (side >= -1e-9).all(axis=0)
 
 
+class _PartFrames:
+    """The world frames of a body's parts now, each link's read once, in the order asked."""
+
+    def __init__(self, bc, body: int, base_inertial):
+        self.bc, self.body, self.base_inertial = bc, body, base_inertial
+        self._frames: dict[tuple[int, str], tuple[np.ndarray, np.ndarray]] = {}
+
+    def get(self, part: _Part) -> tuple[np.ndarray, np.ndarray]:
+        key = (part.link, part.frame)
+        if key not in self._frames:
+            self._frames[key] = _part_frame(self.bc, self.body, part, self.base_inertial)
+        return self._frames[key]
+
+    def fingerprint(self, part: _Part) -> bytes:
+        """The part's frame (or fixed world points) as bytes, to tell whether it moved."""
+        if part.frame == "world":
+            return part.points.tobytes()
+        pos, rot = self.get(part)
+        return pos.tobytes() + rot.tobytes()
+
+
 def project_silhouette(bc, body_id: int, camera: CameraView, near: float = NEAR,
                        cache: _OutlineCache | None = None) -> Silhouette:
-    """The body's unoccluded outline in the camera, from its visual shapes (convex parts)."""
+    """The body's unoccluded outline in the camera, from its visual shapes (convex parts).
+
+    With a ``cache``, a body that the same camera sees with the same parts in the same
+    place, bit for bit, as at the last call gets that call's silhouette (the frames are
+    read in the order a fresh computation reads them)."""
     cache = _OutlineCache() if cache is None else cache
-    parts, base_inertial = cache.parts(bc, int(body_id))
-    com = np.asarray(bc.getBasePositionAndOrientation(int(body_id))[0], float)
+    body = int(body_id)
+    parts, base_inertial = cache.parts(bc, body)
+    com = np.asarray(bc.getBasePositionAndOrientation(body)[0], float)
+    frames = _PartFrames(bc, body, base_inertial)
+    scene = (camera.view.tobytes(), camera.projection.tobytes(), camera.width, camera.height, camera.renderer,
+             float(near), com.tobytes())
+    last = cache.last.get(body)
+    if (last is not None and last[0] is parts and last[1] == scene
+            and all(frames.fingerprint(part) == seen for part, seen in zip(parts, last[2]))):
+        return last[3]
+    sil, visited = _silhouette(parts, frames, com, camera, near)
+    cache.last[body] = (parts, scene, [frames.fingerprint(part) for part in parts[:visited]], sil)
+    return sil
+
+
+def _silhouette(parts, frames: _PartFrames, com: np.ndarray, camera: CameraView,
+                near: float) -> tuple[Silhouette, int]:
+    """The silhouette from the parts' frames, and how many parts it looked at."""
     (c_xy,), (c_depth,) = camera.project(com[None])
     center = (float(c_xy[0]), float(c_xy[1])) if c_depth > near else None
-    frames: dict[tuple[int, str], tuple[np.ndarray, np.ndarray]] = {}
     projected = []
-    for part in parts:
+    for k, part in enumerate(parts):
         if part.frame == "world":
             world = part.points
         else:
-            key = (part.link, part.frame)
-            if key not in frames:
-                frames[key] = _part_frame(bc, int(body_id), part, base_inertial)
-            pos, rot = frames[key]
+            pos, rot = frames.get(part)
             world = part.points @ rot.T + pos
         xy, depth = camera.project(world)
         if (depth <= near).any():
-            return Silhouette(False, center=center)
+            return Silhouette(False, center=center), k + 1
         projected.append(xy)
+    n = len(parts)
     if not projected:
-        return Silhouette(False, center=center)
+        return Silhouette(False, center=center), n
     w, h = camera.width, camera.height
     allxy = np.vstack(projected)
     # rasterise on a canvas around the outline, limited to three image sizes each way
     lo = np.maximum(np.floor(allxy.min(axis=0)).astype(int) - 1, (-w, -h))
     hi = np.minimum(np.ceil(allxy.max(axis=0)).astype(int) + 2, (2 * w, 2 * h))
     if (hi <= lo).any():
-        return Silhouette(True, np.zeros((h, w), bool), 0, NO_BOX, center)
+        return Silhouette(True, np.zeros((h, w), bool), 0, NO_BOX, center), n
     canvas = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), bool)
     for xy in projected:
         _fill_convex(canvas, xy, lo)
     ys, xs = np.nonzero(canvas)
     if len(xs) == 0:
-        return Silhouette(True, np.zeros((h, w), bool), 0, NO_BOX, center)
+        return Silhouette(True, np.zeros((h, w), bool), 0, NO_BOX, center), n
     box = (int(xs.min() + lo[0]), int(ys.min() + lo[1]), int(xs.max() + lo[0]) + 1, int(ys.max() + lo[1]) + 1)
     mask = np.zeros((h, w), bool)
     x0, y0 = max(0, lo[0]), max(0, lo[1])
     x1, y1 = min(w, hi[0]), min(h, hi[1])
     if x1 > x0 and y1 > y0:
         mask[y0:y1, x0:x1] = canvas[y0 - lo[1]:y1 - lo[1], x0 - lo[0]:x1 - lo[0]] > 0
-    return Silhouette(True, mask, int(len(xs)), box, center)
+    return Silhouette(True, mask, int(len(xs)), box, center), n
