@@ -30,6 +30,36 @@ def _plus_cross(v, w, d) -> tuple[float, float, float]:
             v[2] + (w[0] * d[1] - w[1] * d[0]))
 
 
+def _force_weighted(points) -> tuple[float, list[float]]:
+    """The summed normal force of one body pair's manifold points and their force-weighted
+    position (their mean where the force is nil), as ``np.sum``/``np.mean`` give them.
+
+    Under 8 points on plain floats, added as numpy adds so few (in turn, from 0.0); numpy
+    sums more pairwise, so more go through numpy itself."""
+    if len(points) >= 8:
+        f = np.array([c[9] for c in points])
+        total = float(f.sum())
+        pos = np.array([c[6] for c in points])
+        return total, ((f[:, None] * pos).sum(axis=0) / total if total > 1e-9 else pos.mean(axis=0)).tolist()
+    total = sx = sy = sz = 0.0
+    for c in points:
+        f, (x, y, z) = c[9], c[6]
+        total += f
+        sx += f * x
+        sy += f * y
+        sz += f * z
+    if total > 1e-9:
+        return total, [sx / total, sy / total, sz / total]
+    sx = sy = sz = 0.0
+    for c in points:
+        x, y, z = c[6]
+        sx += x
+        sy += y
+        sz += z
+    n = len(points)
+    return total, [sx / n, sy / n, sz / n]
+
+
 class Ears:
     """Feeds an AudioSynthesizer from one world with one object in it."""
 
@@ -71,12 +101,9 @@ class Ears:
         com = bc.getBasePositionAndOrientation(body)[0]
         out = []
         for (link_a, other, link_b), cs in groups.items():
-            f = np.array([c[9] for c in cs])
-            total = float(f.sum())
-            pos = np.array([c[6] for c in cs])
-            p = (f[:, None] * pos).sum(axis=0) / total if total > 1e-9 else pos.mean(axis=0)
+            total, p = _force_weighted(cs)
             normal = np.array(cs[0][7])
-            v_a = np.array(_plus_cross(v_obj, w_obj, [a - b for a, b in zip(p.tolist(), com)]))
+            v_a = np.array(_plus_cross(v_obj, w_obj, [a - b for a, b in zip(p, com)]))
             if other == self.world.table:
                 v_b, material = _ZERO3, TABLE_MATERIAL
             else:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from nico_sim.audio import NOISE_FLOOR_DBFS, get_material
-from nico_sim.hearing import Ears
+from nico_sim.hearing import Ears, _force_weighted
 from nico_sim.objects import object_spec, spawn
 from nico_sim.world import World
 
@@ -67,3 +67,17 @@ def test_a_dropped_die_rings_at_its_first_mode_and_a_plush_ball_is_quieter_and_d
         return float((s * f).sum() / s.sum())
 
     assert centroid(plush_impact) < 0.5 * centroid(die_impact)
+
+
+def test_the_force_weighted_contact_point_is_numpys_bit_for_bit():
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        n = int(rng.integers(1, 12))  # under 8 points on floats, 8 and more through numpy
+        f = rng.random(n) * 10.0 ** rng.integers(-12, 4, n) * (rng.random() > 0.1)
+        pos = rng.normal(0, 1, (n, 3)) * 10.0 ** rng.integers(-3, 3, (n, 1))
+        pos[rng.random((n, 3)) < 0.05] = -0.0
+        points = [(0,) * 6 + (tuple(pos[i].tolist()),) + (0, 0, float(f[i])) for i in range(n)]
+        total = float(f.sum())
+        want = (f[:, None] * pos).sum(axis=0) / total if total > 1e-9 else pos.mean(axis=0)
+        got_total, got = _force_weighted(points)
+        assert np.array([got_total, *got]).tobytes() == np.array([total, *want]).tobytes()
