@@ -48,6 +48,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
+def _cross3(a: list[float], b: list[float]) -> np.ndarray:
+    """a x b of two 3-vectors on plain floats, term for term as ``_cross``."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 @dataclass(frozen=True)
 class IKResult:
     q: np.ndarray  # the 6 arm joint angles, rad
@@ -157,8 +162,10 @@ class ArmKinematics:
         of the robot's body (x below the edge) may go lower.
         """
         rows, errs = [], []
+        origins = [f[:3, 3].tolist() for f in frames]  # the points on floats: the same arithmetic, cheaper
         for k, frac in FLOOR_POINTS:
-            p = frames[k][:3, 3] if frac == 0.0 else (1 - frac) * frames[k][:3, 3] + frac * frames[k + 1][:3, 3]
+            a = origins[k]
+            p = a if frac == 0.0 else [(1 - frac) * x + frac * y for x, y in zip(a, origins[k + 1])]
             if p[0] < self.floor_edge_x:
                 continue
             miss = floor_z + FOREARM_CLEARANCE - p[2]
@@ -166,7 +173,7 @@ class ArmKinematics:
                 row = np.zeros(6)
                 for j in range(k + 1):
                     w = frames[j][:3, :3] @ self._axes[j]
-                    d = p - frames[j][:3, 3]
+                    d = np.array(p) - frames[j][:3, 3]
                     row[j] = w[0] * d[1] - w[1] * d[0]  # z of w x d
                 rows.append(row)
                 errs.append(miss)
@@ -175,15 +182,11 @@ class ArmKinematics:
     def _linearise(self, q, target, forward, down, floor_z) -> tuple:
         """What a step needs from the pose ``q``: the Jacobian, the position error, the floor
         rows and errors, the orientation errors (it depends on ``q`` only, so the retries of
-        one iteration share it)."""
+        one iteration share it). ``forward``, ``down``: unit vectors (lists) or None."""
         frames, tool = self.frames(q)
         _, J = self._jacobian(q, frames, tool)
         fr, fe = self._floor_rows(frames, floor_z) if floor_z is not None else (None, ())
-        eo = []
-        for want, col in ((forward, 2), (down, 1)):
-            if want is not None:
-                want_n = np.asarray(want, float) / np.linalg.norm(want)
-                eo.append(_cross(tool[:3, col], want_n))
+        eo = [_cross3(tool[:3, col].tolist(), want) for want, col in ((forward, 2), (down, 1)) if want is not None]
         return J, target - tool[:3, 3], fr, fe, eo
 
     def _step(self, lin: tuple, free, w, lam) -> np.ndarray:
@@ -192,11 +195,10 @@ class ArmKinematics:
         share of it."""
         J, e_pos, fr, fe, eo = lin
         J = J * free[None, :]
-        rows, err = [J[:3]], [e_pos]
         if len(fe):
-            rows.append(fr * free[None, :])
-            err.append(fe)
-        A, e = np.vstack(rows), np.concatenate(err)
+            A, e = np.vstack([J[:3], fr * free[None, :]]), np.concatenate([e_pos, fe])
+        else:  # as np.vstack / np.concatenate of one block give them (C-contiguous copies)
+            A, e = J[:3], e_pos
         A_pinv = A.T @ np.linalg.inv(A @ A.T + _scaled_eye(lam * lam, A.shape[0]))
         dq = A_pinv @ e
         if eo:
@@ -210,10 +212,13 @@ class ArmKinematics:
 
     def _solve(self, q, target, forward, down, floor_z, w, iterations) -> tuple[IKResult, float]:
         q = q.copy()
+        # the wanted directions as unit vectors on floats, made once
+        forward_n, down_n = (None if v is None else (np.asarray(v, float) / np.linalg.norm(v)).tolist()
+                             for v in (forward, down))
         lam = 0.01
         for _ in range(iterations):
             free = np.ones(6, bool)
-            lin = self._linearise(q, target, forward, down, floor_z)
+            lin = self._linearise(q, target, forward_n, down_n, floor_z)
             for _ in range(3):  # joints pinned at a limit and pushed outward drop out of the solve
                 dq = self._step(lin, free.astype(float), w, lam) * free
                 out = ((q + dq < self.lower) & (dq < 0)) | ((q + dq > self.upper) & (dq > 0))
