@@ -28,8 +28,8 @@ TOOL_LINK = "r_grasp_point"
 BASE_LINK = "chair"
 
 
-def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
-    x, y, z = (float(v) for v in axis)  # plain floats: the same arithmetic, a third of numpy scalars' cost
+def _rot(axis: tuple[float, float, float], angle: float) -> np.ndarray:
+    x, y, z = axis  # plain floats: the same arithmetic, a third of numpy scalars' cost
     c, s = float(np.cos(angle)), float(np.sin(angle))
     C = 1.0 - c
     return np.array(
@@ -87,6 +87,7 @@ class ArmKinematics:
                 pending = np.eye(4)
         self._tool = pending
         self._axis_array = np.array(self._axes)
+        self._axis_floats = [tuple(a.tolist()) for a in self._axes]
         if tuple(names) != ARM_JOINTS:
             raise ValueError(f"arm chain {names} differs from the expected {ARM_JOINTS}")
         self.floor_edge_x = ub.TABLE_CENTER_XY[0] - ub.TABLE_TOP_SIZE[0] / 2
@@ -97,7 +98,7 @@ class ArmKinematics:
         """World (chair) frames of the six joints after rotation, and the tool frame."""
         T = np.eye(4)
         out = []
-        for origin, axis, angle in zip(self._origins, self._axes, q):
+        for origin, axis, angle in zip(self._origins, self._axis_floats, q):
             T = T @ origin
             T = np.concatenate([T[:, :3] @ _rot(axis, angle), T[:, 3:]], axis=1)
             out.append(T)
