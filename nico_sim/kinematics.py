@@ -28,9 +28,9 @@ TOOL_LINK = "r_grasp_point"
 BASE_LINK = "chair"
 
 
-def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
-    x, y, z = axis
-    c, s = np.cos(angle), np.sin(angle)
+def _rot(axis: tuple[float, float, float], angle: float) -> np.ndarray:
+    x, y, z = axis  # plain floats: the same arithmetic, a third of numpy scalars' cost
+    c, s = float(np.cos(angle)), float(np.sin(angle))
     C = 1.0 - c
     return np.array(
         [
@@ -46,6 +46,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
                      a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def _cross3(a: list[float], b: list[float]) -> np.ndarray:
+    """a x b of two 3-vectors on plain floats, term for term as ``_cross``."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 @dataclass(frozen=True)
@@ -82,6 +87,7 @@ class ArmKinematics:
                 pending = np.eye(4)
         self._tool = pending
         self._axis_array = np.array(self._axes)
+        self._axis_floats = [tuple(a.tolist()) for a in self._axes]
         if tuple(names) != ARM_JOINTS:
             raise ValueError(f"arm chain {names} differs from the expected {ARM_JOINTS}")
         self.floor_edge_x = ub.TABLE_CENTER_XY[0] - ub.TABLE_TOP_SIZE[0] / 2
@@ -92,7 +98,7 @@ class ArmKinematics:
         """World (chair) frames of the six joints after rotation, and the tool frame."""
         T = np.eye(4)
         out = []
-        for origin, axis, angle in zip(self._origins, self._axes, q):
+        for origin, axis, angle in zip(self._origins, self._axis_floats, q):
             T = T @ origin
             T = np.concatenate([T[:, :3] @ _rot(axis, angle), T[:, 3:]], axis=1)
             out.append(T)
@@ -157,8 +163,10 @@ class ArmKinematics:
         of the robot's body (x below the edge) may go lower.
         """
         rows, errs = [], []
+        origins = [f[:3, 3].tolist() for f in frames]  # the points on floats: the same arithmetic, cheaper
         for k, frac in FLOOR_POINTS:
-            p = frames[k][:3, 3] if frac == 0.0 else (1 - frac) * frames[k][:3, 3] + frac * frames[k + 1][:3, 3]
+            a = origins[k]
+            p = a if frac == 0.0 else [(1 - frac) * x + frac * y for x, y in zip(a, origins[k + 1])]
             if p[0] < self.floor_edge_x:
                 continue
             miss = floor_z + FOREARM_CLEARANCE - p[2]
@@ -166,48 +174,54 @@ class ArmKinematics:
                 row = np.zeros(6)
                 for j in range(k + 1):
                     w = frames[j][:3, :3] @ self._axes[j]
-                    d = p - frames[j][:3, 3]
+                    d = np.array(p) - frames[j][:3, 3]
                     row[j] = w[0] * d[1] - w[1] * d[0]  # z of w x d
                 rows.append(row)
                 errs.append(miss)
         return np.array(rows).reshape(-1, 6), np.array(errs)
 
-    def _step(self, q, free, target, forward, down, floor_z, w, lam) -> np.ndarray:
-        """Task-priority step: position (and floor clearance) first, orientation in their null
-        space; joints not in ``free`` (pinned at a limit) get no share of it."""
+    def _linearise(self, q, target, forward, down, floor_z) -> tuple:
+        """What a step needs from the pose ``q``: the Jacobian, the position error, the floor
+        rows and errors, the orientation errors (it depends on ``q`` only, so the retries of
+        one iteration share it). ``forward``, ``down``: unit vectors (lists) or None."""
         frames, tool = self.frames(q)
         _, J = self._jacobian(q, frames, tool)
+        fr, fe = self._floor_rows(frames, floor_z) if floor_z is not None else (None, ())
+        eo = [_cross3(tool[:3, col].tolist(), want) for want, col in ((forward, 2), (down, 1)) if want is not None]
+        return J, target - tool[:3, 3], fr, fe, eo
+
+    def _step(self, lin: tuple, free, w, lam) -> np.ndarray:
+        """Task-priority step from a linearisation: position (and floor clearance) first,
+        orientation in their null space; joints not in ``free`` (pinned at a limit) get no
+        share of it."""
+        J, e_pos, fr, fe, eo = lin
         J = J * free[None, :]
-        rows, err = [J[:3]], [target - tool[:3, 3]]
-        if floor_z is not None:
-            fr, fe = self._floor_rows(frames, floor_z)
-            if len(fe):
-                rows.append(fr * free[None, :])
-                err.append(fe)
-        A, e = np.vstack(rows), np.concatenate(err)
-        A_pinv = A.T @ np.linalg.inv(A @ A.T + lam * lam * np.eye(A.shape[0]))
+        if len(fe):
+            A, e = np.vstack([J[:3], fr * free[None, :]]), np.concatenate([e_pos, fe])
+        else:  # as np.vstack / np.concatenate of one block give them (C-contiguous copies)
+            A, e = J[:3], e_pos
+        A_pinv = A.T @ np.linalg.inv(A @ A.T + _scaled_eye(lam * lam, A.shape[0]))
         dq = A_pinv @ e
-        eo = []
-        for want, col in ((forward, 2), (down, 1)):
-            if want is not None:
-                want_n = np.asarray(want, float) / np.linalg.norm(want)
-                eo.append(_cross(tool[:3, col], want_n))
         if eo:
             Jo = np.vstack([J[3:]] * len(eo)) * w
             e_o = np.concatenate(eo) * w
-            N = np.eye(6) - A_pinv @ A
+            N = _scaled_eye(1.0, 6) - A_pinv @ A
             JoN = Jo @ N
-            dq2 = JoN.T @ np.linalg.solve(JoN @ JoN.T + 0.05 * np.eye(JoN.shape[0]), e_o - Jo @ dq)
+            dq2 = JoN.T @ np.linalg.solve(JoN @ JoN.T + _scaled_eye(0.05, JoN.shape[0]), e_o - Jo @ dq)
             dq = dq + N @ dq2
         return dq
 
     def _solve(self, q, target, forward, down, floor_z, w, iterations) -> tuple[IKResult, float]:
         q = q.copy()
+        # the wanted directions as unit vectors on floats, made once
+        forward_n, down_n = (None if v is None else (np.asarray(v, float) / np.linalg.norm(v)).tolist()
+                             for v in (forward, down))
         lam = 0.01
         for _ in range(iterations):
             free = np.ones(6, bool)
+            lin = self._linearise(q, target, forward_n, down_n, floor_z)
             for _ in range(3):  # joints pinned at a limit and pushed outward drop out of the solve
-                dq = self._step(q, free.astype(float), target, forward, down, floor_z, w, lam) * free
+                dq = self._step(lin, free.astype(float), w, lam) * free
                 out = ((q + dq < self.lower) & (dq < 0)) | ((q + dq > self.upper) & (dq > 0))
                 if not (out & free).any():
                     break
@@ -229,6 +243,14 @@ class ArmKinematics:
             _, fe = self._floor_rows(frames, floor_z)
             floor_miss = float(fe.max()) if len(fe) else 0.0
         return IKResult(q, pos_err, dir_err), floor_miss
+
+
+@lru_cache(maxsize=16)
+def _scaled_eye(scale: float, n: int) -> np.ndarray:
+    """``scale * np.eye(n)``, made once (read-only)."""
+    out = scale * np.eye(n)
+    out.setflags(write=False)
+    return out
 
 
 @lru_cache(maxsize=1)
