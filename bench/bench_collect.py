@@ -34,6 +34,7 @@ from collect.corpus import make_plan
 from collect.preprocess import mfcc_frames, sensorimotor_stream, smoothed_streams
 from collect.sample_writer import synced_rows, write_recording
 from collect.vision_features import fc6_features, load_fc6_model
+from collect.vision_views import sample_fc6
 from nico_sim.actions import ObjectFrame, plan as plan_action
 from nico_sim.cameras import CameraSettings, EyeCameras, TeacherCamera
 from nico_sim.kinematics import ARM_JOINTS
@@ -86,6 +87,27 @@ def render_only(settings: CameraSettings, n_frames: int, teacher: bool) -> float
         return time.perf_counter() - t
 
 
+def bare_vgg_ms(size: int, precision: str, batch: int = 32, channels_last: bool = True, repeats: int = 3) -> float:
+    """ms per frame of a bare torchvision VGG16 up to fc6 + ReLU on random input (the floor)."""
+    from torchvision.models import vgg16
+
+    net = vgg16(weights=None)
+    head = torch.nn.Sequential(net.features, net.avgpool, torch.nn.Flatten(), net.classifier[0], net.classifier[1]).eval()
+    x = torch.randn(batch, 3, size, size)
+    if channels_last:
+        head, x = head.to(memory_format=torch.channels_last), x.contiguous(memory_format=torch.channels_last)
+    if precision == "bf16":
+        head, x = head.to(torch.bfloat16), x.to(torch.bfloat16)
+    best = float("inf")
+    with torch.inference_mode():
+        head(x)
+        for _ in range(repeats):
+            t = time.perf_counter()
+            head(x)
+            best = min(best, time.perf_counter() - t)
+    return 1000 * best / batch
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=1)
@@ -104,7 +126,7 @@ def main() -> None:
         settings = plan.settings_record()
         jobs = {(j.object_name, j.action): j for j in plan.jobs() if j.trial == 1}
         cam = CameraSettings(width=plan.width, height=plan.height, renderer=plan.renderer)
-        model = load_fc6_model("random", seed=0)[0]
+        model = load_fc6_model("random", seed=0, precision=plan.vgg_precision)[0]
         # warm up librosa and torch so the first sample's figures carry no import/JIT cost
         mfcc_frames(np.zeros((48000, 2), np.float32), ef.WAV_SAMPLE_RATE, 10, 0.1)
         fc6_features(model, np.zeros((2, 48, 64, 3), np.uint8), args.vgg_size)
@@ -141,8 +163,9 @@ def main() -> None:
                 whole = s["physics"] + s["render"] + box + s["audio"] + t_mfcc + t_sm + t_write
                 reps.append(dict(physics=s["physics"], render=s["render"], box=box, audio=s["audio"], mfcc=t_mfcc,
                                  sm=t_sm, write=t_write, whole=whole, floor=t_floor))
-            t = time.perf_counter()
-            fc6_features(model, rec.right, args.vgg_size)
+            t = time.perf_counter()  # production: the written folder's view, decoded and cropped
+            sample_fc6(model, ef.sample_dir(plan.out / f"repeat{args.repeats - 1}", job.action, job.sample_number),
+                       plan.vision())
             t_vgg = time.perf_counter() - t
             rows.append(dict(sample=f"{action} {obj}", frames=n, vgg=t_vgg, **{k: min(x[k] for x in reps) for k in reps[0]}))
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -164,7 +187,12 @@ def main() -> None:
         for stage, sec in stages.items():
             print(f"  {stage:22s} {sec:6.2f} s")
     per_frame_vgg = sum(r["vgg"] for r in rows) / sum(r["frames"] for r in rows)
-    print(f"VGG16 fc6 at {args.vgg_size} px: {1000 * per_frame_vgg:.1f} ms per frame")
+    bare = bare_vgg_ms(args.vgg_size, plan.vgg_precision)
+    before = bare_vgg_ms(args.vgg_size, "fp32", batch=16, channels_last=False)
+    print(f"VGG16 fc6 ({plan.vgg_view} view, {args.vgg_size} px, {plan.vgg_precision}, batches of 32, with decoding and "
+          f"cropping): {1000 * per_frame_vgg:.1f} ms per frame = {1000 * per_frame_vgg / bare:.2f}x a bare torchvision "
+          f"VGG16-fc6 forward of the same batch and precision ({bare:.1f} ms); the old way (fp32, contiguous, "
+          f"batches of 16): {before:.1f} ms per frame bare")
     print(f"peak memory of this process (= one worker): {peak:.0f} MB")
     per_sample = mean["whole"] + mean["vgg"]
     total = args.corpus_samples * per_sample / args.cores
