@@ -17,9 +17,11 @@ from model.errors import ModelError
 from model.input_norm import INPUT_NORMS
 
 PROG = "nico-model"
-TRAIN_DEFAULTS = {"model": "amtrnn", "modalities": "au,sm,vi", "representation": "phonetic",
-                  "loss": None, "glove": None, "teacher": False, "splits": 10, "epochs": 500,
-                  "patience": 150, "seed": 0, "checkpoint_every": 10,
+TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConfig.modalities),
+                  "representation": ModelConfig.representation, "loss": None, "glove": None,
+                  "teacher": TrainConfig.teacher, "splits": TrainConfig.splits,
+                  "epochs": TrainConfig.epochs, "patience": TrainConfig.patience,
+                  "seed": TrainConfig.seed, "checkpoint_every": TrainConfig.checkpoint_every,
                   "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start}
 
 
@@ -30,12 +32,14 @@ class _Parser(argparse.ArgumentParser):
 
 def _protocol_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--corpus", required=True, help="corpus directory holding packed/*.npz")
-    p.add_argument("--splits", type=int, default=None, help="random sub-samplings (default 10)")
-    p.add_argument("--epochs", type=int, default=None, help="maximum epochs (default 500; the "
-                   "paper's protocol: 5000)")
+    p.add_argument("--splits", type=int, default=None,
+                   help=f"random sub-samplings (default {TrainConfig.splits})")
+    p.add_argument("--epochs", type=int, default=None, help=f"maximum epochs (default "
+                   f"{TrainConfig.epochs}, the paper's; early stopping ends most runs sooner)")
     p.add_argument("--patience", type=int, default=None,
-                   help="early-stopping patience in epochs (default 150)")
-    p.add_argument("--seed", type=int, default=None, help="split k uses seed+k (default 0)")
+                   help=f"early-stopping patience in epochs (default {TrainConfig.patience})")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"split k uses seed+k (default {TrainConfig.seed})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=int, default=None,
                    help="torch CPU threads (default: torch's choice; use 1 on a busy machine)")

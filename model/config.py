@@ -119,7 +119,7 @@ class TrainConfig:
     glove: str | None = None
     splits: int = 10
     seed: int = 0
-    epochs: int = 500
+    epochs: int = 5000  # the paper's ceiling; early stopping ends most runs far sooner
     patience: int = 150  # 50 stopped half the AMTRNN splits on a ~28 % plateau (README, Results)
     batch_size: int = 30
     learning_rate: float = 0.01
