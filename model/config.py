@@ -55,7 +55,7 @@ class ModelConfig:
     decoder_tau0: tuple[float, float, float] = (2.0, 5.0, 50.0)
     csc: int = 12
     decoder_lead: int = 1
-    decoder_start: str = "lead"
+    decoder_start: str = "reference"  # measured better on the default corpus (README, Results)
     input_norm: str = "standard"
     impl: str = "fused"
 

@@ -62,7 +62,7 @@ def test_decoder_output_length_is_as_asked(steps):
 
 
 def test_decoder_starts_from_the_cell_assembly():
-    model = GroundingModel(ModelConfig(), [0])
+    model = GroundingModel(ModelConfig(decoder_start="lead"), [0])
     csc = torch.randn(1, 2, 12)
     states = model.decode(csc, 5, all_states=True)  # lead step included
     a, c, V = model.decoder.coefficients()

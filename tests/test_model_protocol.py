@@ -29,10 +29,10 @@ def corpus(tmp_path_factory):
                                  teacher_variants=2)
 
 
-def trainer_for(packed, seeds, variant="amtrnn"):
+def trainer_for(packed, seeds, variant="amtrnn", decoder_start="reference"):
     coding = phonetic_coding()
     targets = target_sequences(coding, packed)
-    config = ModelConfig(variant=variant, output_steps=targets.shape[1])
+    config = ModelConfig(variant=variant, output_steps=targets.shape[1], decoder_start=decoder_start)
     model = GroundingModel(config, seeds)
     return EnsembleTrainer(model, coding, TensorCorpus(packed, config.modalities, targets), "ce")
 
@@ -55,7 +55,9 @@ def test_splits_are_disjoint_grouped_and_seeded(corpus):
 
 def test_amtrnn_learns_eight_samples_perfectly(tmp_path):
     packed = load_packed(make_synthetic_corpus(tmp_path, 8, seed=3, max_len=40, teacher_variants=0))
-    trainer = trainer_for(packed, [0])
+    # the lead start: with y0 = 0 (the reference start) the first two phonemes cannot depend
+    # on the input, so eight utterances with different verbs cannot all be produced exactly
+    trainer = trainer_for(packed, [0], decoder_start="lead")
     rows = [np.arange(8)]
     accuracy, epoch = 0.0, 0
     for epoch in range(1, 1501):
