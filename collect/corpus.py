@@ -314,10 +314,9 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
     the first bad value. Nothing is written except a removed probe file in `out` (and, for
     --vgg-weights imagenet, the downloaded weights in the torch hub cache).
     ``vision_change``: the plan may change an existing corpus's visual-feature settings."""
+    from collect.language import VocabularyError, check_catalog
     from collect.vision_features import PRECISIONS, VisionWeightsError, resolve_precision
     from collect.vision_views import VIEWS
-
-    from collect.language import VocabularyError, check_catalog
     from nico_sim.cameras import RENDERERS
 
     obj = parse_objects(objects)
