@@ -261,11 +261,13 @@ def preprocess_frames(frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE) 
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
         raise ValueError(f"frames must be uint8 [N, H, W, 3] RGB, got {frames.dtype} {frames.shape}")
-    shrink = len(frames) and min(frames.shape[1:3]) >= input_size
-    interp = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
-    resized = np.stack([cv2.resize(f, (input_size, input_size), interpolation=interp)
-                        for f in frames]) if len(frames) else \
-        np.zeros((0, input_size, input_size, 3), np.uint8)
+    if frames.shape[1:3] == (input_size, input_size):  # already sized (vision_views does it)
+        resized = frames
+    elif len(frames):
+        interp = cv2.INTER_AREA if min(frames.shape[1:3]) >= input_size else cv2.INTER_LINEAR
+        resized = np.stack([cv2.resize(f, (input_size, input_size), interpolation=interp) for f in frames])
+    else:
+        resized = np.zeros((0, input_size, input_size, 3), np.uint8)
     x = (resized.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
     return np.ascontiguousarray(x.transpose(0, 3, 1, 2))
 

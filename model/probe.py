@@ -64,16 +64,18 @@ def property_labels(packed: PackedSet) -> dict[str, np.ndarray]:
     return labels
 
 
-def grouped_folds(packed: PackedSet, prop: str) -> list[tuple[np.ndarray, np.ndarray]]:
+def grouped_folds(actions: np.ndarray, object_names: np.ndarray,
+                  prop: str) -> list[tuple[np.ndarray, np.ndarray]]:
     """(train, test) row indices: held-out objects for the action, held-out actions else."""
     if prop == "action":
-        objects = np.unique(packed.object_name.astype(str))
+        names = np.asarray(object_names).astype(str)
+        objects = np.unique(names)
         order = np.random.default_rng(0).permutation(len(objects))
         k = min(ACTION_FOLDS, len(objects))
         fold_of = {objects[j]: n % k for n, j in enumerate(order)}
-        groups = np.array([fold_of[o] for o in packed.object_name.astype(str)])
+        groups = np.array([fold_of[o] for o in names])
     else:
-        groups = packed.action.astype(str)
+        groups = np.asarray(actions).astype(str)
     return [(np.flatnonzero(groups != g), np.flatnonzero(groups == g)) for g in np.unique(groups)]
 
 
@@ -109,7 +111,7 @@ def probe_corpus(packed: PackedSet, streams: tuple[str, ...] | None = None) -> l
     labels = property_labels(packed)
     out = []
     for prop, y in labels.items():
-        folds = grouped_folds(packed, prop)
+        folds = grouped_folds(packed.action, packed.object_name, prop)
         for name, x in features.items():
             accuracy, chance = probe_features(x, y, folds)
             out.append(ProbeResult(name, prop, accuracy, chance, len(np.unique(y))))

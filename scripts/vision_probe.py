@@ -48,19 +48,14 @@ def strided_fc6(model, d, view: str, size: int, stride: int) -> np.ndarray:
 
 
 def probe_vi(feats: list[np.ndarray], labels: Labels) -> dict[str, float]:
-    from model.probe import probe_features
+    from model.probe import grouped_folds, probe_features
 
     pca = fit_pca(np.concatenate(feats), 19)
     pooled = np.stack([np.concatenate([v.mean(0), v.std(0)]) for v in (pca.transform(f) for f in feats)])
     out = {}
-    actions = labels.action
-    objects = np.unique(labels.object_name)
-    fold_of = {o: k % 5 for k, o in enumerate(np.random.default_rng(0).permutation(objects))}
-    obj_groups = np.array([fold_of[o] for o in labels.object_name])
-    held_actions = [(np.flatnonzero(actions != a), np.flatnonzero(actions == a)) for a in np.unique(actions)]
-    held_objects = [(np.flatnonzero(obj_groups != g), np.flatnonzero(obj_groups == g)) for g in range(5)]
-    for name, y, folds in (("object", labels.object_name, held_actions), ("colour", labels.object_color, held_actions),
-                           ("category", labels.object_shape, held_actions), ("action", actions, held_objects)):
+    for name, y in (("object", labels.object_name), ("colour", labels.object_color),
+                    ("category", labels.object_shape), ("action", labels.action)):
+        folds = grouped_folds(labels.action, labels.object_name, name)
         acc, chance = probe_features(pooled, y, folds)
         out[name], out[name + "_chance"] = acc, chance
     return out
