@@ -81,8 +81,8 @@ def format_info(info: dict) -> str:
     if s:
         lines.append(f"settings: seed {s.get('seed')}, {s.get('width')}x{s.get('height')} {s.get('renderer')}, "
                      f"trials {s.get('trials')}, teacher data {s.get('teacher_data')}, teacher camera "
-                     f"{s.get('teacher_camera')}, features {s.get('features')} (VGG input {s.get('vgg_size')} px, "
-                     f"weights {s.get('vgg_weights')}), packed sensorimotor stream "
+                     f"{s.get('teacher_camera')}, features {s.get('features')} (VGG {s.get('vgg_view', 'full')} view, "
+                     f"{s.get('vgg_size')} px, {s.get('vgg_precision', 'fp32')}, weights {s.get('vgg_weights')}), packed sensorimotor stream "
                      f"{s.get('packed_sm')!r}, png frames {s.get('png_frames')}")
     if info.get("vision_weights"):
         lines.append(f"vision features: VGG16 fc6 -> PCA 19, weights {info['vision_weights']}")
