@@ -45,13 +45,16 @@ class _Workspace:
         self.limit = limit_bytes
         self.free: list[torch.Tensor] = []
 
-    def take(self, steps: int, like: torch.Tensor) -> torch.Tensor:
-        k, b, h = like.shape
+    def take(self, steps: int, like: torch.Tensor, axis: int = 0) -> torch.Tensor:
+        """A buffer shaped like ``like`` [k, b, h] with ``steps`` inserted at ``axis`` (0 or 1)."""
+        shape = list(like.shape)
         for i, buf in enumerate(self.free):
-            if (buf.shape[1:] == like.shape and buf.shape[0] >= steps and buf.dtype == like.dtype
-                    and buf.device == like.device):
-                return self.free.pop(i)[:steps]
-        return like.new_empty(-(-steps // _CHUNK) * _CHUNK, k, b, h)[:steps]
+            if (buf.dtype == like.dtype and buf.device == like.device and buf.dim() == 4
+                    and list(buf.shape[:axis]) + list(buf.shape[axis + 1:]) == shape
+                    and buf.shape[axis] >= steps):
+                return self.free.pop(i).narrow(axis, 0, steps)
+        shape.insert(axis, -(-steps // _CHUNK) * _CHUNK)
+        return like.new_empty(shape).narrow(axis, 0, steps)
 
     def give(self, *buffers: torch.Tensor) -> None:
         for buf in buffers:
@@ -86,12 +89,10 @@ class _Recurrence(torch.autograd.Function):
         Z = _WORKSPACE.take(steps, z0) if pooled else z0.new_empty(steps, k, b, h)
         Y = _WORKSPACE.take(steps + 1, z0) if pooled else z0.new_empty(steps + 1, k, b, h)
         torch.tanh(z0, out=Y[0])
-        if low:  # bf16 copies of the activations feed the products; Y stays fp32 for 1 - y^2
+        if low:  # bf16 activations [K, T + 1, B, H] feed the products; Y stays fp32 for 1 - y^2
             Vm = V.to(torch.bfloat16)
-            Yl = (_WORKSPACE.take(steps + 1, _low_like(z0)) if pooled
-                  else Y.new_empty(Y.shape, dtype=torch.bfloat16))
-            Yl[0].copy_(Y[0])
-            yls = Yl.unbind(0)
+            Yl = _WORKSPACE.take(steps + 1, _low_like(z0), axis=1)
+            Yl[:, 0].copy_(Y[0])
             product = _low_like(z0)
         else:
             Yl = z0.new_empty(0)
@@ -101,17 +102,19 @@ class _Recurrence(torch.autograd.Function):
         previous = z0
         for t in range(steps):
             zt = zs[t]
-            torch.addcmul(cb3, a3, previous, out=zt)
-            if low:
-                torch.bmm(yls[t], Vm, out=product)
-                zt.add_(product)
+            if low:  # no mixed-dtype op: ATen would allocate a converted copy for each
+                torch.bmm(Yl[:, t], Vm, out=product)
+                zt.copy_(product)
+                zt.addcmul_(a3, previous)
+                zt.add_(cb3)
             else:
+                torch.addcmul(cb3, a3, previous, out=zt)
                 zt.baddbmm_(ys[t], V)
             if n_in:
                 zt[..., :n_in].addcmul_(cx3, xs[t])
             torch.tanh(zt, out=ys[t + 1])
             if low:
-                yls[t + 1].copy_(ys[t + 1])
+                Yl[:, t + 1].copy_(ys[t + 1])
             previous = zt
         if last is None:
             ctx.save_for_backward(x, Z, Y, Yl, a, V, z0, last)
@@ -136,11 +139,10 @@ class _Recurrence(torch.autograd.Function):
         Vt = V.transpose(1, 2).contiguous()
         a3 = a.unsqueeze(1)
         ys, zs = Y.unbind(0), Z.unbind(0)
-        if low:
+        if low:  # each chunk's g in bf16 [K, C, B, H]: one weight-gradient product per chunk
             Vt = Vt.to(torch.bfloat16)
-            yls = Yl.unbind(0)
-            g_low, product = _low_like(z0), _low_like(z0)
-            step_V = torch.empty((k, h, h), dtype=torch.bfloat16, device=z0.device)
+            product = _low_like(z0)
+            G = _WORKSPACE.take(min(_CHUNK, steps), product, axis=1)
         inject: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
         if last is not None:  # where each sequence's output gradient enters
             order = torch.argsort(last.reshape(-1))
@@ -164,9 +166,14 @@ class _Recurrence(torch.autograd.Function):
         one = z0.new_ones(())
         for t in range(steps - 1, -1, -1):
             if low:
+                lo = t - t % _CHUNK
+                g_low = G[:, t - lo]
                 g_low.copy_(g)
-                torch.bmm(yls[t].transpose(1, 2), g_low, out=step_V)
-                grad_V.add_(step_V)
+                if t == lo:  # the chunk lo .. top is complete: sum_t y_t^T g_t in one product
+                    top = min(lo + _CHUNK, steps)
+                    n = (top - lo) * b
+                    grad_V.add_(torch.bmm(Yl[:, lo:top].reshape(k, n, h).transpose(1, 2),
+                                          G[:, :top - lo].reshape(k, n, h)).float())
             else:
                 grad_V.baddbmm_(ys[t].transpose(1, 2), g)
             leak.addcmul_(g, zs[t - 1] if t else z0)
@@ -182,7 +189,8 @@ class _Recurrence(torch.autograd.Function):
                 torch.addcmul(one, block, block, value=-1.0, out=D[:t - lo])  # no [64, K, B, H] temp
             if low:
                 torch.bmm(g_low, Vt, out=product)
-                torch.mul(product, D[row], out=nxt)
+                nxt.copy_(product)
+                nxt.mul_(D[row])
             else:
                 torch.bmm(g, Vt, out=nxt)
                 nxt.mul_(D[row])
@@ -204,6 +212,8 @@ class _Recurrence(torch.autograd.Function):
         if last is not None:  # the buffers came from the workspace: lend them out again
             ctx.released = True
             _WORKSPACE.give(Z, Y, *([Yl] if low else []))
+        if low:
+            _WORKSPACE.give(G)
         return None, grad_cx, grad_cb, grad_a, grad_V, grad_z0, None, None, None
 
 
