@@ -18,6 +18,7 @@ from contextlib import contextmanager
 import pybullet as p
 
 from nico_sim import cameras as cam
+from nico_sim import renderers
 from nico_sim import world as world_module
 from nico_sim.world import World
 
@@ -49,7 +50,7 @@ def _ms(fn, n: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--renderer", choices=cam.RENDERERS, default="tiny")
+    ap.add_argument("--renderer", choices=renderers.RENDERERS, default="tiny")
     ap.add_argument("--frames", type=int, default=30)
     args = ap.parse_args()
     with scene(args.renderer) as (w, box):

@@ -317,7 +317,7 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
     from collect.language import VocabularyError, check_catalog
     from collect.vision_features import PRECISIONS, VisionWeightsError, resolve_precision
     from collect.vision_views import VIEWS
-    from nico_sim.cameras import RENDERERS
+    from nico_sim.renderers import RENDERERS
 
     obj = parse_objects(objects)
     act = parse_actions(actions)

@@ -14,9 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .cameras import Box, CameraSettings, EyeCameras, TeacherCamera
+from .camera_geometry import EYES
+from .cameras import CameraSettings, EyeCameras, TeacherCamera
 from .clip import Clip
 from .episode import EpisodeRecord, run_episode
+from .ground_truth import Box
 from .hearing import Ears
 from .objects.builder import BuiltObject
 from .world import World
@@ -86,7 +88,7 @@ def record_sample(object_name: str, action: str, seed: int, settings: RecordingS
 
         episode = run_episode(world, object_name, action, seed, on_object=on_object, on_step=on_step,
                               on_frame=on_frame)
-        crops = {eye: eyes.settings.table_crop(eye) for eye in ("left", "right")}
+        crops = {eye: eyes.settings.table_crop_rect(eye) for eye in EYES}
         camera_record = eyes.record()
     audio = None
     if "ears" in state:

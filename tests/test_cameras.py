@@ -9,7 +9,10 @@ import sys
 import numpy as np
 import pytest
 
+from nico_sim import camera_geometry as geo
 from nico_sim import cameras as cam
+from nico_sim import ground_truth as gt
+from nico_sim import renderers
 from nico_sim import world as world_module
 from nico_sim.world import World
 
@@ -53,7 +56,7 @@ def test_bad_settings_name_the_value(kwargs, word):
 def test_field_of_view_is_horizontal_and_frames_come_every_8_steps():
     s = cam.CameraSettings(192, 144, fov_deg=90.0)
     assert s.vertical_fov_deg == pytest.approx(math.degrees(2 * math.atan(144 / 192)))
-    view = cam.CameraView.looking("x", s, (0, 0, 0), (1, 0, 0), (0, 0, 1))
+    view = geo.CameraView.looking("x", s, (0, 0, 0), (1, 0, 0), (0, 0, 1))
     # points 45 degrees to the left/right of the view axis land on the image's side edges
     xy, depth = view.project(np.array([[1.0, 1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 0.0, 0.0]]))
     assert xy[0, 0] == pytest.approx(0.0, abs=1.0) and xy[1, 0] == pytest.approx(192, abs=1.0)
@@ -88,7 +91,7 @@ def test_box_contains_the_object_and_its_projected_centre(scene):
     assert not (b.occluded or b.truncated or b.out_of_view)
     assert b.visible_fraction > 0.95
     # the projected outline agrees with what the renderer drew
-    sil = cam.project_silhouette(w.bc, box, frame.camera)
+    sil = gt.project_silhouette(w.bc, box, frame.camera)
     drawn = frame.seg == box
     assert (drawn & sil.mask).sum() / (drawn | sil.mask).sum() > 0.9
 
@@ -119,7 +122,7 @@ def test_out_of_view_objects_are_marked(scene):
     for where in ((-0.6, 0.0, 0.8), (0.36, 1.5, 0.45)):  # behind the robot; far to its left
         move(w, box, where)
         b = eyes.object_box(eyes.render("right"), box)
-        assert b.out_of_view and b.rect == cam.NO_BOX and b.visible_pixels == 0
+        assert b.out_of_view and b.rect == geo.NO_BOX and b.visible_pixels == 0
         assert b.visible_fraction == 0.0 or math.isnan(b.visible_fraction)
 
 
@@ -128,7 +131,7 @@ def test_an_object_cut_by_the_image_border_is_truncated_not_occluded(scene):
     view = eyes.camera("right")
     for dy in np.arange(0.0, 0.6, 0.01):  # slide it to the robot's left until it meets the edge
         move(w, box, w.marked_spot + (0.0, dy, HALF))
-        sil = cam.project_silhouette(w.bc, box, view)
+        sil = gt.project_silhouette(w.bc, box, view)
         if sil.box[0] < 0 < sil.box[2]:
             break
     b = eyes.object_box(eyes.render("right"), box)
@@ -138,7 +141,7 @@ def test_an_object_cut_by_the_image_border_is_truncated_not_occluded(scene):
 
 def test_a_box_in_front_marks_the_object_occluded(scene):
     w, eyes, box = scene
-    eye, _ = cam.eye_pose(w.robot, "right")
+    eye, _ = geo.eye_pose(w.robot, "right")
     target = w.marked_spot + (0.0, 0.0, HALF)
     # a small floating box a third of the way from the object to the eye, off to one side
     blocker = add_box(w.bc, target + (eye - target) / 3 + (0.0, 0.015, 0.0), half=0.012,
@@ -154,7 +157,7 @@ def test_a_box_in_front_marks_the_object_occluded(scene):
     w.bc.removeBody(blocker)
     add_box(w.bc, target + (eye - target) / 3, half=0.04, mass=0.0)
     b = eyes.object_box(eyes.render("right"), box)
-    assert b.out_of_view and b.occluded and b.rect == cam.NO_BOX and b.silhouette_pixels > 100
+    assert b.out_of_view and b.occluded and b.rect == geo.NO_BOX and b.silhouette_pixels > 100
 
 
 def test_moving_the_head_moves_the_view(scene):
@@ -162,7 +165,7 @@ def test_moving_the_head_moves_the_view(scene):
     before = eyes.render("right")
     b0 = eyes.object_box(before, box)
     q0 = w.robot.joint_angles(("head_z", "head_y"))
-    pose0 = cam.eye_pose(w.robot, "right")
+    pose0 = geo.eye_pose(w.robot, "right")
     w.robot.command("head_z", float(q0[0]) + 0.3)  # turn the head to the robot's left
     w.step(240)
     after = eyes.render("right")
@@ -171,7 +174,7 @@ def test_moving_the_head_moves_the_view(scene):
     assert b1.box_center[0] > b0.box_center[0] + 10  # the scene slides to the right
     assert np.abs(after.rgb.astype(int) - before.rgb.astype(int)).mean() > 1.0
     # the eye pose at other head angles is predicted without moving the head
-    pos, rot = cam.eye_pose_at(w.robot, "right", *q0)
+    pos, rot = geo.eye_pose_at(w.robot, "right", *q0)
     assert np.allclose(pos, pose0[0], atol=1e-5) and np.allclose(rot, pose0[1], atol=1e-5)
 
 
@@ -180,10 +183,11 @@ def test_table_crop_is_fixed_even_and_shows_the_marked_spot(scene):
     crops = dict(eyes.settings.table_crops)
     frame = eyes.render("right")
     b = eyes.object_box(frame, box)
-    for eye in cam.EYES:
+    for eye in geo.EYES:
         x0, y0, x1, y1 = crops[eye]
         assert 0 <= x0 < x1 <= 192 and 0 <= y0 < y1 <= 144
         assert (x1 - x0) % 2 == 0 and (y1 - y0) % 2 == 0 and (x1 - x0) * (y1 - y0) >= 0.25 * 192 * 144
+    assert eyes.settings.table_crop_rect("right") == crops["right"]
     x0, y0, x1, y1 = crops["right"]
     assert x0 <= b.x0 and b.x1 <= x1 and y0 <= b.y0 and b.y1 <= y1
     table = eyes.table_view(frame)
@@ -195,7 +199,7 @@ def test_table_crop_is_fixed_even_and_shows_the_marked_spot(scene):
     again = cam.EyeCameras(w.bc, w.robot, cam.CameraSettings(), w.marked_spot).settings
     assert dict(again.table_crops) == crops and hash(again) == hash(eyes.settings)
     with pytest.raises(ValueError, match="crop rectangle"):
-        cam.crop(frame.rgb, (0, 0, 500, 10))
+        geo.crop(frame.rgb, (0, 0, 500, 10))
 
 
 def test_teacher_sees_robot_table_and_object(scene):
@@ -233,16 +237,16 @@ def world_with_renderer(renderer: str) -> World:
 
 
 def test_egl_without_preparation_is_a_clear_error(world):
-    with pytest.raises(cam.RendererUnavailableError, match="prepare_renderer"):
+    with pytest.raises(renderers.RendererUnavailableError, match="prepare_renderer"):
         cam.EyeCameras(world.bc, world.robot, cam.CameraSettings(renderer="egl"))
-    with pytest.raises(cam.RendererUnavailableError, match="before creating any"):
-        cam.prepare_renderer(world.bc, "egl")
+    with pytest.raises(renderers.RendererUnavailableError, match="before creating any"):
+        renderers.prepare_renderer(world.bc, "egl")
 
 
 def test_egl_where_the_plugin_is_missing_is_a_clear_error(monkeypatch):
-    monkeypatch.setattr(cam, "_egl_plugin_path", lambda: None)
-    monkeypatch.setattr(cam, "_EGL_PROBE", None)
-    with pytest.raises(cam.RendererUnavailableError, match="not installed.*renderer='tiny'"):
+    monkeypatch.setattr(renderers, "_egl_plugin_path", lambda: None)
+    monkeypatch.setattr(renderers, "_EGL_PROBE", None)
+    with pytest.raises(renderers.RendererUnavailableError, match="not installed.*renderer='tiny'"):
         with world_with_renderer("egl"):
             pass
 
@@ -263,7 +267,7 @@ def test_egl_renders_and_is_recorded_or_refuses_clearly():
     try:
         ctx = world_with_renderer("egl")
         w = ctx.__enter__()
-    except cam.RendererUnavailableError as err:  # a machine without a working EGL driver
+    except renderers.RendererUnavailableError as err:  # a machine without a working EGL driver
         assert "renderer 'egl'" in str(err) and "tiny" in str(err)
         return
     try:
@@ -276,7 +280,7 @@ def test_egl_renders_and_is_recorded_or_refuses_clearly():
         assert not b.out_of_view and not b.occluded
         left = eyes.render("left").rgb
         assert left.shape == tiny.shape and not np.array_equal(left, tiny)
-        with pytest.raises(cam.RendererUnavailableError, match="renderer 'tiny'"):
+        with pytest.raises(renderers.RendererUnavailableError, match="renderer 'tiny'"):
             cam.EyeCameras(w.bc, w.robot, cam.CameraSettings(renderer="tiny"))
     finally:
         ctx.__exit__(None, None, None)
@@ -290,3 +294,13 @@ def test_a_frame_rendered_into_a_given_array_is_that_array_with_the_same_pixels(
     assert into.rgb is out and np.array_equal(out, plain.rgb) and np.array_equal(into.seg, plain.seg)
     with pytest.raises(ValueError, match="out of shape"):
         eyes.render("left", out=np.zeros((4, 4, 3), np.uint8))
+
+
+def test_a_box_in_a_mask_without_a_silhouette_knows_only_the_visible_part():
+    seg = np.full((6, 8), -1, np.int32)
+    seg[1:3, 2:5] = 7
+    b = gt.box_in_mask(seg, 7)
+    assert b.rect == (2, 1, 5, 3) and b.visible_pixels == 6
+    assert b.full_box == geo.NO_BOX and b.silhouette_pixels == -1 and math.isnan(b.visible_fraction)
+    assert not (b.occluded or b.truncated or b.out_of_view)
+    assert gt.box_in_mask(seg, 8).out_of_view and gt.box_in_mask(seg, 8).rect == geo.NO_BOX
