@@ -45,7 +45,7 @@ class MotorSpec:
 
 
 def _finger_joints(motor: str) -> tuple[str, ...]:
-    return tuple(j for j, spec in ub.FINGER_SEGMENTS.items() if spec[0] == motor)
+    return tuple(j for j, seg in ub.FINGER_SEGMENTS.items() if seg.motor == motor)
 
 
 # fingers: 0 rad (open) -> -160 deg, -1.309 rad (curled) -> +160 deg

@@ -188,6 +188,7 @@ DISTAL_SHARE = 0.7  # of a finger's tendon torque that acts on its distal joint
 def _shares(joints: tuple[str, ...]) -> list[float]:
     if len(joints) == 1:
         return [1.0]
-    fingers = {j.rsplit("_", 1)[0] for j in joints}
-    return [(DISTAL_SHARE if j.endswith("_dist") else 1.0 - DISTAL_SHARE) / len(fingers) for j in joints]
+    segments = [ub.FINGER_SEGMENTS[j] for j in joints]
+    fingers = {s.finger for s in segments}
+    return [(DISTAL_SHARE if s.segment == "distal" else 1.0 - DISTAL_SHARE) / len(fingers) for s in segments]
 

@@ -1,6 +1,6 @@
 """The 3-axis fingertip touch sensor (the real NICO carries an OptoForce sensor on a finger).
 
-The sensor sits on the tip of the upper index finger (``r_index1_dist_link``). It samples
+The sensor sits on the tip of the upper index finger (``r_indexfinger_distal``). It samples
 at 100 Hz: each sample is the sum of the contact forces (normal plus both friction
 directions) that other bodies exert on that segment, expressed in the segment's frame
 (x across the finger towards the palm's thumb side when curled, z along the finger), in
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-TOUCH_LINK = "r_index1_dist_link"
+TOUCH_LINK = "r_indexfinger_distal"
 SAMPLE_RATE_HZ = 100.0
 COUNTS_PER_NEWTON = 1000.0
 NOISE_COUNTS = 5.0

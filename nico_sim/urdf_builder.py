@@ -11,6 +11,36 @@ joint names, axes (the letter in the name), order and limits follow the real NIC
 ``r_elbow_y`` flexes the forearm up, ``r_wrist_z`` rolls the hand about the forearm and
 positive ``r_wrist_x`` bends the hand up. Finger segments curl (negative angle) towards
 the opposite finger in the horizontal plane, so the hand pinches objects like a gripper.
+
+The hand's joint names are NICO's own, as in its URDF (knowledgetechnologyuhh/NICO-software,
+``urdf/complete.urdf``) and its ROS joint states (``api/src/nicoros/scripts/
+JointStatePublisher.py``, which publishes every finger joint but the two motors' as a
+joint without a motor). NICO's right hand has three fingers of three segments each: the
+index finger (joints ``r_indexfingers_x`` at the palm, then ``r_indexfinger_1st_x``,
+``r_indexfinger_2nd_x``), the ring finger beside it (``r_ringfingers_x``,
+``r_ringfinger_1st_x``, ``r_ringfinger_2nd_x``) and the thumb opposite them (``r_thumb_x``,
+``r_thumb_1st_x``, ``r_thumb_2nd_x``). Only ``r_indexfingers_x`` and ``r_thumb_x`` are
+motors; the index-finger motor drives the two linked fingers (DESIGN.md's "two linked index
+fingers" are NICO's index and ring finger). This hand maps onto those names as follows
+(``FINGER_SEGMENTS``):
+
+    this hand                              NICO joint              motor
+    upper index finger, at the palm        r_indexfingers_x        r_indexfingers_x
+    upper index finger, fingertip segment  r_indexfinger_1st_x     r_indexfingers_x
+    lower index finger, at the palm        r_ringfingers_x         r_indexfingers_x
+    lower index finger, fingertip segment  r_ringfinger_1st_x      r_indexfingers_x
+    thumb, at the palm                     r_thumb_x               r_thumb_x
+    thumb, fingertip segment               r_thumb_1st_x           r_thumb_x
+
+Where it differs from NICO's hand: its fingers have two segments, not three, so the
+fingertip segment stands for NICO's middle segment and fingertip together and the joints
+``r_*_2nd_x`` do not exist here; the two linked fingers are identical cylinders
+2 * INDEX_HEIGHT_OFFSET apart, which of them is called the index and which the ring finger
+is this model's choice (the touch sensor sits on ``r_indexfinger_distal``); the segments
+are primitives with made-up masses, and the joints' axes are the palm's, not NICO's
+slightly tilted ones. As in NICO's URDF a motor's name is also the name of the joint it
+drives at the palm; a motor's reading here is its tendon's mean over all the joints it
+drives (``motors.py``).
 """
 from __future__ import annotations
 
@@ -70,14 +100,31 @@ HEAD_JOINT_LIMITS = {"head_z": (-1.57, 1.57), "head_y": (-0.9, 1.0)}
 MX64_EFFORT, MX64_SPEED = 6.0, 6.6
 HAND_EFFORT, HAND_SPEED = 1.0, 4.0
 
-FINGER_SEGMENTS = {
-    # joint name: (motor driving it, side of the palm, height offset, which segment)
-    "r_index1_prox": ("r_indexfingers_x", +1, +INDEX_HEIGHT_OFFSET, "prox"),
-    "r_index1_dist": ("r_indexfingers_x", +1, +INDEX_HEIGHT_OFFSET, "dist"),
-    "r_index2_prox": ("r_indexfingers_x", +1, -INDEX_HEIGHT_OFFSET, "prox"),
-    "r_index2_dist": ("r_indexfingers_x", +1, -INDEX_HEIGHT_OFFSET, "dist"),
-    "r_thumb_prox": ("r_thumb_x", -1, 0.0, "prox"),
-    "r_thumb_dist": ("r_thumb_x", -1, 0.0, "dist"),
+
+
+@dataclass(frozen=True)
+class FingerSegment:
+    """One finger joint and the segment it moves (see the module docstring for the names)."""
+
+    motor: str  # the motor whose tendon drives it
+    finger: str  # NICO's name of the finger: r_indexfinger, r_ringfinger or r_thumb
+    side: int  # side of the palm: +1 the linked fingers', -1 the thumb's
+    height: float  # offset from the thumb's height (m)
+    segment: str  # "proximal" (jointed to the palm) or "distal" (the fingertip segment)
+
+    @property
+    def link(self) -> str:
+        """The segment's link, e.g. ``r_indexfinger_distal``."""
+        return f"{self.finger}_{self.segment}"
+
+
+FINGER_SEGMENTS = {  # URDF joint name: its segment, in the URDF's (and the motors') joint order
+    "r_indexfingers_x": FingerSegment("r_indexfingers_x", "r_indexfinger", +1, +INDEX_HEIGHT_OFFSET, "proximal"),
+    "r_indexfinger_1st_x": FingerSegment("r_indexfingers_x", "r_indexfinger", +1, +INDEX_HEIGHT_OFFSET, "distal"),
+    "r_ringfingers_x": FingerSegment("r_indexfingers_x", "r_ringfinger", +1, -INDEX_HEIGHT_OFFSET, "proximal"),
+    "r_ringfinger_1st_x": FingerSegment("r_indexfingers_x", "r_ringfinger", +1, -INDEX_HEIGHT_OFFSET, "distal"),
+    "r_thumb_x": FingerSegment("r_thumb_x", "r_thumb", -1, 0.0, "proximal"),
+    "r_thumb_1st_x": FingerSegment("r_thumb_x", "r_thumb", -1, 0.0, "distal"),
 }
 
 COLORS = {
@@ -227,7 +274,7 @@ def _document(name: str, links: list[Link], joints: list[Joint]) -> str:
 
 # --- the robot ------------------------------------------------------------------------------
 def _hand(links: list[Link], joints: list[Joint]) -> None:
-    """Palm, two index fingers (two segments each) and a thumb (two segments).
+    """Palm, two linked index fingers (two segments each) and a thumb (two segments).
 
     Hand frame (child of r_wrist_x): z forward along the fingers, x across the palm towards
     the index fingers, y completing the frame (down in the zero pose).
@@ -240,22 +287,22 @@ def _hand(links: list[Link], joints: list[Joint]) -> None:
         )
     )
     half_gap = PALM_WIDTH / 2 - FINGER_RADIUS
-    for joint_name, (motor, side, height, segment) in FINGER_SEGMENTS.items():
-        finger = joint_name.rsplit("_", 1)[0]
-        length = FINGER_PROXIMAL if segment == "prox" else FINGER_DISTAL
-        radius = THUMB_RADIUS if motor == "r_thumb_x" else FINGER_RADIUS
-        if segment == "prox":
-            parent, xyz = "r_palm", (side * half_gap, height, PALM_LENGTH)
+    for joint_name, seg in FINGER_SEGMENTS.items():
+        proximal = seg.segment == "proximal"
+        length = FINGER_PROXIMAL if proximal else FINGER_DISTAL
+        radius = THUMB_RADIUS if seg.motor == "r_thumb_x" else FINGER_RADIUS
+        if proximal:
+            parent, xyz = "r_palm", (seg.side * half_gap, seg.height, PALM_LENGTH)
         else:
-            parent, xyz = f"{finger}_prox_link", (0.0, 0.0, FINGER_PROXIMAL)
+            parent, xyz = f"{seg.finger}_proximal", (0.0, 0.0, FINGER_PROXIMAL)
         shapes = [Shape("cylinder", (radius, length), (0, 0, length / 2), color="skin")]
-        if segment == "dist":
+        if not proximal:
             shapes.append(Shape("sphere", (radius,), (0, 0, length), color="skin"))
-        links.append(Link(f"{joint_name}_link", 0.020 if segment == "prox" else 0.015, shapes))
+        links.append(Link(seg.link, 0.020 if proximal else 0.015, shapes))
         joints.append(
             Joint(
-                joint_name, "revolute", parent, f"{joint_name}_link", xyz,
-                axis=(0.0, float(side), 0.0), limits=FINGER_LIMIT,
+                joint_name, "revolute", parent, seg.link, xyz,
+                axis=(0.0, float(seg.side), 0.0), limits=FINGER_LIMIT,
                 effort=HAND_EFFORT, velocity=HAND_SPEED, damping=0.002,
             )
         )

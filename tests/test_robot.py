@@ -4,8 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nico_sim import urdf_builder as ub
 from nico_sim.kinematics import ARM_JOINTS, arm_kinematics
-from nico_sim.motors import EMIL_MOTORS, UnknownMotorError
+from nico_sim.motors import EMIL_MOTORS, MOTORS, UnknownMotorError
 from nico_sim.robot import MotorLimitError
 from nico_sim.world import World
 
@@ -75,7 +76,8 @@ def _close_hand(world, steps=480):
 def test_closing_on_nothing_curls_every_segment(world):
     _hand_in_the_air(world)
     _close_hand(world)
-    segs = [n for n in world.robot.joint_index if n.endswith(("_prox", "_dist"))]
+    segs = [n for n in world.robot.joint_index if n in ub.FINGER_SEGMENTS]
+    assert len(segs) == 6
     angles = world.robot.joint_angles(tuple(segs))
     assert np.all(angles < -1.1), dict(zip(segs, angles))
 
@@ -85,7 +87,7 @@ def test_closing_on_a_fixed_block_stops_the_touching_segments_and_raises_torque(
     with World(seed=0) as free:
         _hand_in_the_air(free)
         _, _, tau_free = _close_hand(free)
-        free_angles = free.robot.joint_angles(("r_index1_prox", "r_index1_dist", "r_index2_prox", "r_index2_dist"))
+        free_angles = free.robot.joint_angles(MOTORS["r_indexfingers_x"].joints)
     with World(seed=0) as blocked:
         bc = blocked.bc
         _hand_in_the_air(blocked)
@@ -93,7 +95,7 @@ def test_closing_on_a_fixed_block_stops_the_touching_segments_and_raises_torque(
         box = bc.createCollisionShape(bc.GEOM_BOX, halfExtents=[0.018, 0.018, 0.018])
         bc.createMultiBody(baseMass=0, baseCollisionShapeIndex=box, basePosition=pos, baseOrientation=quat)
         _, _, tau_blocked = _close_hand(blocked)
-        angles = blocked.robot.joint_angles(("r_index1_prox", "r_index1_dist", "r_index2_prox", "r_index2_dist"))
+        angles = blocked.robot.joint_angles(MOTORS["r_indexfingers_x"].joints)
     stopped = angles - free_angles
     assert np.max(stopped) > 0.3  # at least one segment held open by the block by > 17 degrees
     assert abs(tau_blocked[idx]) > 5 * abs(tau_free[idx]) + 0.05

@@ -7,6 +7,7 @@ import yourdfpy
 
 from nico_sim import urdf_builder as ub
 from nico_sim.kinematics import ARM_JOINTS, arm_kinematics
+from nico_sim.motors import MOTORS
 
 REAL_LIMITS = {  # ../shared/DESIGN.md, the real NICO URDF (rad)
     "r_shoulder_z": (-1.309, 0.960),
@@ -33,14 +34,24 @@ def test_yourdfpy_validates_both_files(urdf):
     assert yourdfpy.URDF.load(str(ub.TABLE_URDF), load_meshes=False).validate()
 
 
-def test_every_link_has_positive_mass_and_inertia(urdf):
-    total = 0.0
-    for link in urdf.robot.links:
-        m = link.inertial.mass
-        inertia = np.asarray(link.inertial.inertia)
-        assert m > 0, link.name
-        assert np.all(np.linalg.eigvalsh(inertia) > 0), link.name
-        total += m
+@pytest.mark.parametrize("path", sorted(ub.ASSET_DIR.glob("*.urdf")), ids=lambda p: p.name)
+def test_every_link_of_every_generated_urdf_has_a_physical_inertia(path):
+    """Mass > 0, and the inertia tensor (as written, 6 significant digits) symmetric positive
+    definite with principal moments that satisfy the triangle inequality (a real body's do)."""
+    links = yourdfpy.URDF.load(str(path), load_meshes=False).robot.links
+    assert links
+    for link in links:
+        assert link.inertial is not None and link.inertial.mass > 0, link.name
+        inertia = np.asarray(link.inertial.inertia, float)
+        assert np.array_equal(inertia, inertia.T), link.name
+        moments = np.linalg.eigvalsh(inertia)
+        assert np.all(moments > 0), (link.name, moments)
+        a, b, c = moments  # ascending
+        assert a + b >= c * (1 - 1e-9), (link.name, moments)
+
+
+def test_the_robot_weighs_like_a_childs_upper_body(urdf):
+    total = sum(link.inertial.mass for link in urdf.robot.links)
     robot_mass = total - next(l.inertial.mass for l in urdf.robot.links if l.name == "chair")
     assert 3.0 <= robot_mass <= 7.0  # a child-sized humanoid upper body
 
@@ -60,6 +71,19 @@ def test_arm_joint_names_order_axes_and_limits_are_the_real_ones(urdf):
     assert len(fingers) == 6
     for j in fingers:
         assert (j.limit.lower, j.limit.upper) == pytest.approx((-1.309, 0.0))
+
+
+def test_finger_joints_have_nicos_names_and_each_motor_drives_its_own():
+    # NICO's URDF (knowledgetechnologyuhh/NICO-software, urdf/complete.urdf); this hand has
+    # no r_*_2nd_x joints (two segments a finger, see urdf_builder's docstring)
+    assert list(ub.FINGER_SEGMENTS) == ["r_indexfingers_x", "r_indexfinger_1st_x", "r_ringfingers_x",
+                                        "r_ringfinger_1st_x", "r_thumb_x", "r_thumb_1st_x"]
+    assert MOTORS["r_indexfingers_x"].joints == ("r_indexfingers_x", "r_indexfinger_1st_x",
+                                                 "r_ringfingers_x", "r_ringfinger_1st_x")
+    assert MOTORS["r_thumb_x"].joints == ("r_thumb_x", "r_thumb_1st_x")
+    for name, seg in ub.FINGER_SEGMENTS.items():
+        assert name.startswith(seg.finger) and name.endswith("_x")
+        assert seg.motor in MOTORS and name in MOTORS[seg.motor].joints
     links = {l.name for l in urdf.robot.links}
     assert {"left_eye", "right_eye", "left_ear", "right_ear", "l_upper_arm", "l_forearm", "r_palm"} <= links
 
@@ -72,7 +96,9 @@ def test_chain_lengths_match_a_childs_proportions():
     for (a, b), length in expected.items():
         assert np.linalg.norm(pos[b] - pos[a]) == pytest.approx(length, rel=0.15)
     urdf = kin.urdf
-    tips = [urdf.get_transform(f"{f}_dist_link", "r_palm")[:3, 3] for f in ("r_index1", "r_index2", "r_thumb")]
+    tips = [urdf.get_transform(seg.link, "r_palm")[:3, 3] for seg in ub.FINGER_SEGMENTS.values()
+            if seg.segment == "distal"]
+    assert len(tips) == 3
     for tip in tips:
         to_tip = tip[2] + ub.FINGER_DISTAL + ub.FINGER_RADIUS  # along the hand's z, from r_wrist_x
         assert to_tip == pytest.approx(0.09, rel=0.15)

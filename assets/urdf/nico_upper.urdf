@@ -261,7 +261,7 @@
       <geometry><box size="0.105 0.036 0.04"/></geometry>
     </collision>
   </link>
-  <link name="r_index1_prox_link">
+  <link name="r_indexfinger_proximal">
     <inertial>
       <origin xyz="0 0 0.014" rpy="0 0 0"/>
       <mass value="0.02"/>
@@ -277,7 +277,7 @@
       <geometry><cylinder radius="0.0065" length="0.028"/></geometry>
     </collision>
   </link>
-  <link name="r_index1_dist_link">
+  <link name="r_indexfinger_distal">
     <inertial>
       <origin xyz="0 0 0.011" rpy="0 0 0"/>
       <mass value="0.015"/>
@@ -302,7 +302,7 @@
       <geometry><sphere radius="0.0065"/></geometry>
     </collision>
   </link>
-  <link name="r_index2_prox_link">
+  <link name="r_ringfinger_proximal">
     <inertial>
       <origin xyz="0 0 0.014" rpy="0 0 0"/>
       <mass value="0.02"/>
@@ -318,7 +318,7 @@
       <geometry><cylinder radius="0.0065" length="0.028"/></geometry>
     </collision>
   </link>
-  <link name="r_index2_dist_link">
+  <link name="r_ringfinger_distal">
     <inertial>
       <origin xyz="0 0 0.011" rpy="0 0 0"/>
       <mass value="0.015"/>
@@ -343,7 +343,7 @@
       <geometry><sphere radius="0.0065"/></geometry>
     </collision>
   </link>
-  <link name="r_thumb_prox_link">
+  <link name="r_thumb_proximal">
     <inertial>
       <origin xyz="0 0 0.014" rpy="0 0 0"/>
       <mass value="0.02"/>
@@ -359,7 +359,7 @@
       <geometry><cylinder radius="0.0075" length="0.028"/></geometry>
     </collision>
   </link>
-  <link name="r_thumb_dist_link">
+  <link name="r_thumb_distal">
     <inertial>
       <origin xyz="0 0 0.011" rpy="0 0 0"/>
       <mass value="0.015"/>
@@ -521,49 +521,49 @@
     <limit lower="0" upper="0.873" effort="2" velocity="4"/>
     <dynamics damping="0.05" friction="0"/>
   </joint>
-  <joint name="r_index1_prox" type="revolute">
+  <joint name="r_indexfingers_x" type="revolute">
     <parent link="r_palm"/>
-    <child link="r_index1_prox_link"/>
+    <child link="r_indexfinger_proximal"/>
     <origin xyz="0.046 0.016 0.04" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
-  <joint name="r_index1_dist" type="revolute">
-    <parent link="r_index1_prox_link"/>
-    <child link="r_index1_dist_link"/>
+  <joint name="r_indexfinger_1st_x" type="revolute">
+    <parent link="r_indexfinger_proximal"/>
+    <child link="r_indexfinger_distal"/>
     <origin xyz="0 0 0.028" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
-  <joint name="r_index2_prox" type="revolute">
+  <joint name="r_ringfingers_x" type="revolute">
     <parent link="r_palm"/>
-    <child link="r_index2_prox_link"/>
+    <child link="r_ringfinger_proximal"/>
     <origin xyz="0.046 -0.016 0.04" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
-  <joint name="r_index2_dist" type="revolute">
-    <parent link="r_index2_prox_link"/>
-    <child link="r_index2_dist_link"/>
+  <joint name="r_ringfinger_1st_x" type="revolute">
+    <parent link="r_ringfinger_proximal"/>
+    <child link="r_ringfinger_distal"/>
     <origin xyz="0 0 0.028" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
-  <joint name="r_thumb_prox" type="revolute">
+  <joint name="r_thumb_x" type="revolute">
     <parent link="r_palm"/>
-    <child link="r_thumb_prox_link"/>
+    <child link="r_thumb_proximal"/>
     <origin xyz="-0.046 0 0.04" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
     <dynamics damping="0.002" friction="0"/>
   </joint>
-  <joint name="r_thumb_dist" type="revolute">
-    <parent link="r_thumb_prox_link"/>
-    <child link="r_thumb_dist_link"/>
+  <joint name="r_thumb_1st_x" type="revolute">
+    <parent link="r_thumb_proximal"/>
+    <child link="r_thumb_distal"/>
     <origin xyz="0 0 0.028" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-1.309" upper="0" effort="1" velocity="4"/>
