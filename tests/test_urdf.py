@@ -71,6 +71,8 @@ def test_arm_joint_names_order_axes_and_limits_are_the_real_ones(urdf):
     assert len(fingers) == 6
     for j in fingers:
         assert (j.limit.lower, j.limit.upper) == pytest.approx((-1.309, 0.0))
+    links = {l.name for l in urdf.robot.links}
+    assert {"left_eye", "right_eye", "left_ear", "right_ear", "l_upper_arm", "l_forearm", "r_palm"} <= links
 
 
 def test_finger_joints_have_nicos_names_and_each_motor_drives_its_own():
@@ -84,8 +86,6 @@ def test_finger_joints_have_nicos_names_and_each_motor_drives_its_own():
     for name, seg in ub.FINGER_SEGMENTS.items():
         assert name.startswith(seg.finger) and name.endswith("_x")
         assert seg.motor in MOTORS and name in MOTORS[seg.motor].joints
-    links = {l.name for l in urdf.robot.links}
-    assert {"left_eye", "right_eye", "left_ear", "right_ear", "l_upper_arm", "l_forearm", "r_palm"} <= links
 
 
 def test_chain_lengths_match_a_childs_proportions():
