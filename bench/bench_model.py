@@ -11,8 +11,8 @@ Prints, all measured in this run on this machine:
   units over P + 1);
 - the plain loop with a torch.compile'd cell (compile time and per-batch time, or why not);
 - ensemble (10 members as one batched recurrence) versus sequential throughput;
-- the 10-split epoch with fp32 and with bf16 matrix products (``--precision``), and the
-  projected wall time of the Table 1 protocol (3 models x 10 splits, phonetic) for each.
+- the 10-split epoch and the projected wall time of the Table 1 protocol (3 models x 10
+  splits, phonetic).
 
 Single-model figures use one thread (a small recurrence does not scale across threads and
 spin-waits on a busy core); the ensemble is measured on one thread and on ``--threads``
@@ -23,14 +23,12 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from dataclasses import replace
 
 import torch
 from torch import nn
 
 from model.config import ModelConfig
 from model.ctrnn import CTRNNStack
-from model.fused import PRECISIONS
 from model.grounding import GroundingModel
 
 B, T, P = 30, 740, 25
@@ -213,22 +211,14 @@ def main() -> None:
     flop = E * (2 * B * 82 * 82 * 3 * T) * 3  # fwd + bwd + weight-gradient matmuls
     print(f"  matmul work {flop / 1e9:.1f} GFLOP per batch-of-batches -> {flop / best / 1e9:.0f} "
           f"GFLOP/s achieved ({best_threads} thread{'s' if best_threads > 1 else ''})")
-    epochs_by_precision = {}
-    for precision in PRECISIONS:  # the same ensemble, fp32 products and bf16 products
-        model = GroundingModel(replace(config, precision=precision), list(range(E)))
-        batch_s = timed(fused_step(model, se, le, te), max(1, repeats - 1))
-        with torch.no_grad():
-            forward_only = timed(lambda: model(se, le, P), 1)
-        epochs_by_precision[precision] = epoch_seconds(batch_s, forward_only)
-        print(f"precision {precision}: {batch_s:.3f} s per batch-of-batches fwd+bwd, "
-              f"{forward_only:.3f} s forward only; the 10-split epoch (180 train + 30 validation "
-              f"pairs per split at T={T}) {epochs_by_precision[precision]:.2f} s")
-        for epochs in (500, 5000):
-            hours = 3 * epochs * epochs_by_precision[precision] / 3600
-            print(f"  projected Table 1 (3 models x 10 splits, phonetic, 240 pairs, T={T}), {epochs} "
-                  f"epochs without early stopping: {hours:.2f} h ({best_threads} thread(s))")
-    print(f"bf16 products: the 10-split epoch {epochs_by_precision['fp32'] / epochs_by_precision['bf16']:.2f}x "
-          "faster than fp32 (target >= 2x over the session-4 fp32 code)")
+    with torch.no_grad():
+        forward_only = timed(lambda: ensemble(se, le, P), 1)
+    epoch = epoch_seconds(best, forward_only)
+    print(f"  the 10-split epoch (180 train + 30 validation pairs per split at T={T}): {epoch:.2f} s")
+    for epochs in (500, 5000):
+        hours = 3 * epochs * epoch / 3600
+        print(f"projected Table 1 (3 models x 10 splits, phonetic, 240 pairs, T={T}), {epochs} "
+              f"epochs without early stopping: {hours:.2f} h ({best_threads} thread(s))")
 
 
 def epoch_seconds(batch_s: float, forward_only_s: float, n_train: int = 180, n_val: int = 30) -> float:

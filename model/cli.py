@@ -14,7 +14,6 @@ from collect.packed import CorpusError, make_synthetic_corpus
 from model.config import DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
-from model.fused import PRECISIONS
 from model.input_norm import INPUT_NORMS
 
 PROG = "nico-model"
@@ -23,8 +22,7 @@ TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConf
                   "teacher": TrainConfig.teacher, "splits": TrainConfig.splits,
                   "epochs": TrainConfig.epochs, "patience": TrainConfig.patience,
                   "seed": TrainConfig.seed, "checkpoint_every": TrainConfig.checkpoint_every,
-                  "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start,
-                  "precision": ModelConfig.precision}
+                  "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -51,9 +49,6 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--decoder-start", choices=DECODER_STARTS, default=None,
                    help="lead: y0 = tanh(z0) and one step before the first output; reference: the "
                    f"authors' code, y0 = 0, first step = first output (default {ModelConfig.decoder_start})")
-    p.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="of the recurrences' matrix products: fp32, or bf16 (fp32 states and sums; "
-                   f"about 2x faster products on CPUs with AMX) (default {ModelConfig.precision})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -129,16 +124,14 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
         stored = dict(old.to_dict(), **{
             "model": old.model.variant, "modalities": ",".join(old.model.modalities),
             "representation": old.model.representation, "loss": old.model.loss,
-            "input_norm": old.model.input_norm, "decoder_start": old.model.decoder_start,
-            "precision": old.model.precision})
+            "input_norm": old.model.input_norm, "decoder_start": old.model.decoder_start})
     representation = _value(args, "representation", stored)
     loss = _value(args, "loss", stored) or ("ce" if representation == "phonetic" else "mse")
     model = ModelConfig(variant=_value(args, "model", stored),
                         modalities=parse_modalities(_value(args, "modalities", stored)),
                         representation=representation, loss=loss,
                         input_norm=_value(args, "input_norm", stored),
-                        decoder_start=_value(args, "decoder_start", stored),
-                        precision=_value(args, "precision", stored))
+                        decoder_start=_value(args, "decoder_start", stored))
     glove = _value(args, "glove", stored)
     config = TrainConfig(corpus=corpus, teacher=bool(_value(args, "teacher", stored)),
                          glove=None if glove is None else str(Path(glove).resolve()),
@@ -158,8 +151,7 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
 def _table_config(args: argparse.Namespace) -> TrainConfig:
     glove = getattr(args, "glove", None)
     model = ModelConfig(input_norm=args.input_norm or TRAIN_DEFAULTS["input_norm"],
-                        decoder_start=args.decoder_start or TRAIN_DEFAULTS["decoder_start"],
-                        precision=args.precision or TRAIN_DEFAULTS["precision"])
+                        decoder_start=args.decoder_start or TRAIN_DEFAULTS["decoder_start"])
     return TrainConfig(corpus=str(Path(args.corpus).resolve()), model=model,
                        glove=None if glove is None else str(Path(glove).resolve()),
                        splits=args.splits or TRAIN_DEFAULTS["splits"],

@@ -15,7 +15,7 @@ from pathlib import Path
 from collect.packed import MODALITIES, STREAM_DIMS
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
-from model.fused import IMPLEMENTATIONS, PRECISIONS
+from model.fused import IMPLEMENTATIONS
 from model.input_norm import INPUT_NORMS
 
 REPRESENTATIONS: tuple[str, ...] = ("phonetic", "word")
@@ -58,7 +58,6 @@ class ModelConfig:
     decoder_start: str = "reference"  # measured better on the default corpus (README, Results)
     input_norm: str = "standard"
     impl: str = "fused"
-    precision: str = "fp32"  # of the fused recurrence's matrix products (model.fused)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "modalities", parse_modalities(self.modalities))
@@ -80,11 +79,6 @@ class ModelConfig:
         if self.impl not in IMPLEMENTATIONS:
             raise ModelError(f"unknown implementation {self.impl!r}; allowed: "
                              f"{', '.join(IMPLEMENTATIONS)}")
-        if self.precision not in PRECISIONS:
-            raise ModelError(f"unknown precision {self.precision!r}; allowed: {', '.join(PRECISIONS)}")
-        if self.precision != "fp32" and self.impl != "fused":
-            raise ModelError(f"precision {self.precision} needs the fused implementation "
-                             f"(the reference loop is fp32 only), got impl {self.impl!r}")
         if self.csc > self.encoder_hidden[1] or self.csc > self.decoder_hidden[1]:
             raise ModelError(f"csc ({self.csc}) cannot exceed the Cs layer sizes")
         if self.decoder_start not in DECODER_STARTS:

@@ -18,20 +18,12 @@ computed once per forward.
 
 ``impl="reference"`` selects the plain per-step autograd loop with the same signature (the
 fallback, and the ground truth the tests compare against).
-
-``precision="bf16"`` runs the fused loop's matrix products (``y @ V`` forward, ``g @ V^T`` and
-the weight gradient backward) on bfloat16 copies of ``V``, ``y`` and ``g`` (AMX / AVX512-BF16
-on CPUs that have them: about 2x the fp32 product here), with fp32 accumulation inside each
-product; the states ``z``, the activations kept for the backward, every element-wise step
-and every gradient sum stay fp32. Each product is rounded to bfloat16 once (relative error
-about 0.4 %), so the result differs from fp32 by that much, not bit for bit.
 """
 from __future__ import annotations
 
 import torch
 
 IMPLEMENTATIONS: tuple[str, ...] = ("fused", "reference")
-PRECISIONS: tuple[str, ...] = ("fp32", "bf16")  # of the fused loop's matrix products
 _CHUNK = 64  # steps of 1 - y^2 computed at a time in the backward (stays in cache)
 
 
@@ -45,16 +37,13 @@ class _Workspace:
         self.limit = limit_bytes
         self.free: list[torch.Tensor] = []
 
-    def take(self, steps: int, like: torch.Tensor, axis: int = 0) -> torch.Tensor:
-        """A buffer shaped like ``like`` [k, b, h] with ``steps`` inserted at ``axis`` (0 or 1)."""
-        shape = list(like.shape)
+    def take(self, steps: int, like: torch.Tensor) -> torch.Tensor:
+        k, b, h = like.shape
         for i, buf in enumerate(self.free):
-            if (buf.dtype == like.dtype and buf.device == like.device and buf.dim() == 4
-                    and list(buf.shape[:axis]) + list(buf.shape[axis + 1:]) == shape
-                    and buf.shape[axis] >= steps):
-                return self.free.pop(i).narrow(axis, 0, steps)
-        shape.insert(axis, -(-steps // _CHUNK) * _CHUNK)
-        return like.new_empty(shape).narrow(axis, 0, steps)
+            if (buf.shape[1:] == like.shape and buf.shape[0] >= steps and buf.dtype == like.dtype
+                    and buf.device == like.device):
+                return self.free.pop(i)[:steps]
+        return like.new_empty(-(-steps // _CHUNK) * _CHUNK, k, b, h)[:steps]
 
     def give(self, *buffers: torch.Tensor) -> None:
         for buf in buffers:
@@ -76,55 +65,36 @@ def _gather_last(Z: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
     return Z[last, torch.arange(k, device=Z.device)[:, None], torch.arange(b, device=Z.device)[None, :]]
 
 
-def _low_like(z0: torch.Tensor) -> torch.Tensor:
-    return torch.empty(z0.shape, dtype=torch.bfloat16, device=z0.device)
-
-
 class _Recurrence(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed, low):  # noqa: D102 - see module docstring
+    def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed):  # noqa: D102 - see module docstring
         steps, n_in = x.shape[0], x.shape[-1]
         k, b, h = z0.shape
         pooled = last is not None  # Z, Y are internal (only gathered states leave): reuse them
         Z = _WORKSPACE.take(steps, z0) if pooled else z0.new_empty(steps, k, b, h)
         Y = _WORKSPACE.take(steps + 1, z0) if pooled else z0.new_empty(steps + 1, k, b, h)
         torch.tanh(z0, out=Y[0])
-        if low:  # bf16 activations [K, T + 1, B, H] feed the products; Y stays fp32 for 1 - y^2
-            Vm = V.to(torch.bfloat16)
-            Yl = _WORKSPACE.take(steps + 1, _low_like(z0), axis=1)
-            Yl[:, 0].copy_(Y[0])
-            product = _low_like(z0)
-        else:
-            Yl = z0.new_empty(0)
         a3, cb3 = a.unsqueeze(1), cb.unsqueeze(1)
         zs, ys = Z.unbind(0), Y.unbind(0)
         cx3, xs = cx.unsqueeze(1), x.unbind(0)
         previous = z0
         for t in range(steps):
             zt = zs[t]
-            if low:  # no mixed-dtype op: ATen would allocate a converted copy for each
-                torch.bmm(Yl[:, t], Vm, out=product)
-                zt.copy_(product)
-                zt.addcmul_(a3, previous)
-                zt.add_(cb3)
-            else:
-                torch.addcmul(cb3, a3, previous, out=zt)
-                zt.baddbmm_(ys[t], V)
+            torch.addcmul(cb3, a3, previous, out=zt)
+            zt.baddbmm_(ys[t], V)
             if n_in:
                 zt[..., :n_in].addcmul_(cx3, xs[t])
             torch.tanh(zt, out=ys[t + 1])
-            if low:
-                Yl[:, t + 1].copy_(ys[t + 1])
             previous = zt
         if last is None:
-            ctx.save_for_backward(x, Z, Y, Yl, a, V, z0, last)
+            ctx.save_for_backward(x, Z, Y, a, V, z0, last)
             return Z
         out = _gather_last(Z, last)
         if grad_needed:
-            ctx.save_for_backward(x, Z, Y, Yl, a, V, z0, last)
+            ctx.save_for_backward(x, Z, Y, a, V, z0, last)
             ctx.released = False
         else:
-            _WORKSPACE.give(Z, Y, *([Yl] if low else []))
+            _WORKSPACE.give(Z, Y)
         return out
 
     @staticmethod
@@ -132,17 +102,12 @@ class _Recurrence(torch.autograd.Function):
         if getattr(ctx, "released", False):
             raise RuntimeError("the fused recurrence supports one backward per forward "
                                "(retain_graph is not supported; use impl='reference')")
-        x, Z, Y, Yl, a, V, z0, last = ctx.saved_tensors
-        low = Yl.numel() > 0
+        x, Z, Y, a, V, z0, last = ctx.saved_tensors
         steps, k, b, h = Z.shape
         n_in = x.shape[-1]
         Vt = V.transpose(1, 2).contiguous()
         a3 = a.unsqueeze(1)
         ys, zs = Y.unbind(0), Z.unbind(0)
-        if low:  # each chunk's g in bf16 [K, C, B, H]: one weight-gradient product per chunk
-            Vt = Vt.to(torch.bfloat16)
-            product = _low_like(z0)
-            G = _WORKSPACE.take(min(_CHUNK, steps), product, axis=1)
         inject: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
         if last is not None:  # where each sequence's output gradient enters
             order = torch.argsort(last.reshape(-1))
@@ -163,19 +128,9 @@ class _Recurrence(torch.autograd.Function):
         gain = z0.new_zeros(k, b, n_in)  # sum_t g_t[IO] * x_t
         xs = x.unbind(0)
         D = z0.new_empty(min(_CHUNK, steps), k, b, h)
-        one = z0.new_ones(())
+        one = z0.new_ones(())  # a fresh 19 MB ones tensor per chunk cost ~20 ms of page faults
         for t in range(steps - 1, -1, -1):
-            if low:
-                lo = t - t % _CHUNK
-                g_low = G[:, t - lo]
-                g_low.copy_(g)
-                if t == lo:  # the chunk lo .. top is complete: sum_t y_t^T g_t in one product
-                    top = min(lo + _CHUNK, steps)
-                    n = (top - lo) * b
-                    grad_V.add_(torch.bmm(Yl[:, lo:top].reshape(k, n, h).transpose(1, 2),
-                                          G[:, :top - lo].reshape(k, n, h)).float())
-            else:
-                grad_V.baddbmm_(ys[t].transpose(1, 2), g)
+            grad_V.baddbmm_(ys[t].transpose(1, 2), g)
             leak.addcmul_(g, zs[t - 1] if t else z0)
             total.add_(g)
             if n_in:
@@ -187,13 +142,8 @@ class _Recurrence(torch.autograd.Function):
                 lo = t - 1 - row
                 block = Y[lo + 1:t + 1]
                 torch.addcmul(one, block, block, value=-1.0, out=D[:t - lo])  # no [64, K, B, H] temp
-            if low:
-                torch.bmm(g_low, Vt, out=product)
-                nxt.copy_(product)
-                nxt.mul_(D[row])
-            else:
-                torch.bmm(g, Vt, out=nxt)
-                nxt.mul_(D[row])
+            torch.bmm(g, Vt, out=nxt)
+            nxt.mul_(D[row])
             nxt.addcmul_(g, a3)
             if last is None:
                 nxt.add_(grad_out[t - 1])
@@ -207,14 +157,11 @@ class _Recurrence(torch.autograd.Function):
         grad_z0 = None
         if ctx.needs_input_grad[5]:
             d0 = 1.0 - Y[0] * Y[0]
-            back = torch.bmm(g.to(torch.bfloat16), Vt).float() if low else torch.bmm(g, Vt)
-            grad_z0 = a3 * g + d0 * back
+            grad_z0 = a3 * g + d0 * torch.bmm(g, Vt)
         if last is not None:  # the buffers came from the workspace: lend them out again
             ctx.released = True
-            _WORKSPACE.give(Z, Y, *([Yl] if low else []))
-        if low:
-            _WORKSPACE.give(G)
-        return None, grad_cx, grad_cb, grad_a, grad_V, grad_z0, None, None, None
+            _WORKSPACE.give(Z, Y)
+        return None, grad_cx, grad_cb, grad_a, grad_V, grad_z0, None, None
 
 
 def _reference(x, cx, cb, a, V, z0, last, steps):
@@ -233,16 +180,12 @@ def _reference(x, cx, cb, a, V, z0, last, steps):
 
 def recurrence(x: torch.Tensor | None, cx: torch.Tensor | None, cb: torch.Tensor, a: torch.Tensor,
                V: torch.Tensor, z0: torch.Tensor, last: torch.Tensor | None = None,
-               steps: int | None = None, impl: str = "fused", precision: str = "fp32"
-               ) -> torch.Tensor:
+               steps: int | None = None, impl: str = "fused") -> torch.Tensor:
     """Run K networks over T steps (T = ``x.shape[0]``, or ``steps`` when ``x`` is None).
 
     Returns every state [T, K, B, H] or, with ``last`` [K, B] (indices into T), the state at
-    each sequence's own last step, [K, B, H]. ``precision`` is that of the fused loop's matrix
-    products (see the module docstring); the reference loop is always fp32.
+    each sequence's own last step, [K, B, H].
     """
-    if precision not in PRECISIONS:
-        raise ValueError(f"unknown precision {precision!r}; allowed: {', '.join(PRECISIONS)}")
     if x is None:
         if steps is None:
             raise ValueError("a recurrence without input needs steps")
@@ -260,7 +203,7 @@ def recurrence(x: torch.Tensor | None, cx: torch.Tensor | None, cb: torch.Tensor
             cx = z0.new_zeros(z0.shape[0], 0)
         grad_needed = torch.is_grad_enabled() and any(
             t is not None and t.requires_grad for t in (cx, cb, a, V, z0))
-        return _Recurrence.apply(x, cx, cb, a, V, z0, last, grad_needed, precision == "bf16")
+        return _Recurrence.apply(x, cx, cb, a, V, z0, last, grad_needed)
     if impl == "reference":
         return _reference(x, cx, cb, a, V, z0, last, x_steps)
     raise ValueError(f"unknown recurrence implementation {impl!r}; allowed: {', '.join(IMPLEMENTATIONS)}")

@@ -137,8 +137,8 @@ class GroundingModel(nn.Module):
 
     # ------------------------------------------------------------------------------ forward
     def _recurrence(self, *args, **kwargs) -> torch.Tensor:
-        """:func:`model.fused.recurrence` with this model's implementation and precision."""
-        return recurrence(*args, impl=self.config.impl, precision=self.config.precision, **kwargs)
+        """:func:`model.fused.recurrence` with this model's implementation."""
+        return recurrence(*args, impl=self.config.impl, **kwargs)
 
     def encoder_inputs(self, streams: dict[str, torch.Tensor]) -> torch.Tensor:
         """Each modality's [E, B, T, d] stream on the IO block: [T, E*M, B, IO_max]."""

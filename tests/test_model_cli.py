@@ -29,15 +29,13 @@ def error_of(capsys, argv) -> str:
 def test_train_resume_and_figures(corpus, tmp_path, capsys):
     run = tmp_path / "run"
     base = ["train", "--corpus", str(corpus), "--splits", "2", "--patience", "5",
-            "--out", str(run), "--no-progress", "--model", "mtrnn", "--modalities", "sm,vi",
-            "--precision", "bf16"]
+            "--out", str(run), "--no-progress", "--model", "mtrnn", "--modalities", "sm,vi"]
     assert main(base + ["--epochs", "2"]) == 0
     assert "symbol_accuracy:" in capsys.readouterr().out
     assert main(["train", "--corpus", str(corpus), "--out", str(run), "--resume",
                  "--epochs", "3", "--no-progress"]) == 0
     stored = json.loads((run / "config.json").read_text())
     assert stored["epochs"] == 3 and stored["model"]["modalities"] == ["sm", "vi"]
-    assert stored["model"]["precision"] == "bf16"  # kept on resume
     assert json.loads((run / "results.json").read_text())["epochs"] == [3, 3]
     capsys.readouterr()
     assert main(["figures", str(run), "--sample", "3"]) == 0
@@ -94,8 +92,6 @@ def test_bad_input_gives_one_line_and_exit_2(corpus, tmp_path, capsys):
     assert "nothing to resume" in error_of(
         capsys, ["train", "--corpus", str(corpus), "--resume", "--out", str(tmp_path / "r4")])
     assert "invalid choice" in error_of(capsys, ["train", "--corpus", str(corpus), "--model", "gru"])
-    assert "invalid choice: 'fp16'" in error_of(
-        capsys, ["train", "--corpus", str(corpus), "--precision", "fp16"])
     assert not (tmp_path / "r").exists() and not (tmp_path / "r3").exists()
 
 

@@ -125,45 +125,6 @@ def test_fused_matches_reference_values_and_gradients(steps, with_last, with_inp
         assert torch.allclose(got, want, rtol=1e-10, atol=1e-10)
 
 
-@pytest.mark.parametrize("with_last", [False, True])
-def test_bf16_products_stay_within_bf16_rounding_of_the_fp64_truth(with_last):
-    """precision="bf16" rounds each product (about 0.4 %): over 150 contracting steps values
-    stay within 1 % and gradients within 5 % of the float64 reference (norm-relative), while
-    fp32 is within 1e-5; and bf16 really is used (it is further from the truth than fp32)."""
-    steps, K, B, H, I = 150, 4, 5, 24, 3
-    g = torch.Generator().manual_seed(3)
-    x = torch.randn(steps, K, B, I, generator=g)
-    leaves = {"cx": torch.rand(K, I, generator=g), "cb": 0.1 * torch.randn(K, H, generator=g),
-              "a": 0.9 * torch.rand(K, H, generator=g), "V": 0.1 * torch.randn(K, H, H, generator=g),
-              "z0": torch.randn(K, B, H, generator=g)}
-    last = torch.randint(0, steps, (K, B), generator=g) if with_last else None
-    weight = None
-    errors = {}
-    for name, impl, precision, dt in (("truth", "reference", "fp32", torch.float64),
-                                      ("fp32", "fused", "fp32", torch.float32),
-                                      ("bf16", "fused", "bf16", torch.float32)):
-        inputs = {k: v.to(dt).requires_grad_() for k, v in leaves.items()}
-        out = recurrence(x.to(dt), inputs["cx"], inputs["cb"], inputs["a"], inputs["V"],
-                         inputs["z0"], last, impl=impl, precision=precision)
-        if weight is None:
-            weight = torch.randn(out.shape, generator=torch.Generator().manual_seed(1))
-        grads = torch.autograd.grad((out * weight.to(dt)).sum(), list(inputs.values()))
-        result = [out.detach().double(), *(q.double() for q in grads)]
-        if name == "truth":
-            truth = result
-            continue
-        errors[name] = [float((r - t).norm() / t.norm()) for r, t in zip(result, truth)]
-    assert max(errors["fp32"]) < 1e-5
-    assert errors["bf16"][0] < 1e-2 and max(errors["bf16"][1:]) < 5e-2
-    assert min(errors["bf16"]) > 10 * max(errors["fp32"])
-
-
-def test_unknown_precision_is_refused():
-    with pytest.raises(ValueError, match="unknown precision 'fp16'; allowed: fp32, bf16"):
-        recurrence(None, None, torch.zeros(1, 2), torch.zeros(1, 2), torch.zeros(1, 2, 2),
-                   torch.zeros(1, 1, 2), steps=3, precision="fp16")
-
-
 def test_fused_refuses_a_second_backward():
     cb = torch.zeros(1, 4, requires_grad=True)
     out = recurrence(torch.zeros(5, 1, 2, 2), torch.ones(1, 2), cb, torch.full((1, 4), 0.5),
