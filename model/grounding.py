@@ -91,13 +91,12 @@ class GroundingModel(nn.Module):
                 getattr(self, f"input_mean_{m}").copy_(torch.as_tensor(mean))
                 getattr(self, f"input_scale_{m}").copy_(1.0 / torch.as_tensor(std))
 
-    def _standardise_into(self, modality: str, x: torch.Tensor, out: torch.Tensor) -> None:
-        """Write ``x`` [T, E, B, d] (a permuted view of the stream) standardised into ``out``."""
+    def _standardise(self, modality: str, x: torch.Tensor) -> torch.Tensor:
         if self.config.input_norm == "none":
-            out.copy_(x)
-            return
-        torch.sub(x, getattr(self, f"input_mean_{modality}")[None, :, None, :], out=out)
-        out.mul_(getattr(self, f"input_scale_{modality}")[None, :, None, :])
+            return x
+        mean = getattr(self, f"input_mean_{modality}")[:, None, None, :]
+        scale = getattr(self, f"input_scale_{modality}")[:, None, None, :]
+        return (x - mean) * scale
 
     # ------------------------------------------------------------------ padded encoder layout
     def _build_layout(self) -> None:
@@ -136,19 +135,14 @@ class GroundingModel(nn.Module):
         return A, C, Bias, V
 
     # ------------------------------------------------------------------------------ forward
-    def _recurrence(self, *args, **kwargs) -> torch.Tensor:
-        """:func:`model.fused.recurrence` with this model's implementation."""
-        return recurrence(*args, impl=self.config.impl, **kwargs)
-
     def encoder_inputs(self, streams: dict[str, torch.Tensor]) -> torch.Tensor:
         """Each modality's [E, B, T, d] stream on the IO block: [T, E*M, B, IO_max]."""
         first = streams[self.config.modalities[0]]
         E, B, T, _ = first.shape
-        X = first.new_empty(T, E, len(self.encoders), B, self.io_width)
-        for i, m in enumerate(self.encoders):  # written in place: no [E, B, T, d] temporaries
-            d = streams[m].shape[-1]
-            self._standardise_into(m, streams[m].permute(2, 0, 1, 3), X[:, :, i, :, :d])
-            X[:, :, i, :, d:].zero_()
+        X = first.new_zeros(T, E, len(self.encoders), B, self.io_width)
+        for i, m in enumerate(self.encoders):
+            x = self._standardise(m, streams[m])
+            X[:, :, i, :, :x.shape[-1]] = x.permute(2, 0, 1, 3)
         return X.reshape(T, E * len(self.encoders), B, self.io_width)
 
     def encode(self, streams: dict[str, torch.Tensor], lengths: torch.Tensor,
@@ -166,10 +160,10 @@ class GroundingModel(nn.Module):
         cx = C[:, :self.io_width]
         z0 = X.new_zeros(E * M, B, H)
         if all_states:
-            Z = self._recurrence(X, cx, cb, A, V, z0)
+            Z = recurrence(X, cx, cb, A, V, z0, impl=self.config.impl)
             return Z.reshape(T, E, M, B, H).permute(1, 2, 3, 0, 4)
         last = (lengths.to(torch.long) - 1)[:, None, :].expand(E, M, B).reshape(E * M, B)
-        Zlast = self._recurrence(X, cx, cb, A, V, z0, last).reshape(E, M, B, H)
+        Zlast = recurrence(X, cx, cb, A, V, z0, last, impl=self.config.impl).reshape(E, M, B, H)
         csc = self.config.csc
         return torch.stack([Zlast[:, i][..., self.unit_index(m)[-csc:]]
                             for i, m in enumerate(self.encoders)], dim=1)
@@ -195,10 +189,10 @@ class GroundingModel(nn.Module):
         lead = self.decoder_lead_steps
         z0 = torch.cat([csc_out.new_zeros(E, B, H - csc), csc_out], dim=-1)
         if self.config.decoder_start == "lead":
-            Z = self._recurrence(None, None, cb, a, V, z0, steps=lead + steps)
+            Z = recurrence(None, None, cb, a, V, z0, steps=lead + steps, impl=self.config.impl)
         else:  # y0 = 0: the first step hears no activation, only the leak and the bias
             z1 = a[:, None, :] * z0 + cb[:, None, :]
-            rest = [self._recurrence(None, None, cb, a, V, z1, steps=steps - 1)] \
+            rest = [recurrence(None, None, cb, a, V, z1, steps=steps - 1, impl=self.config.impl)] \
                 if steps > 1 else []
             Z = torch.cat([z1[None], *rest])
         Z = Z.permute(1, 2, 0, 3)
