@@ -27,16 +27,21 @@ def one_thread():
     torch.set_num_threads(before)
 
 
+# `python -m collect run --out DIR` + these: 2 samples (big_yellow die: push, lift) at 48x36 with the
+# teacher camera and visual features (random VGG16 at 32 px in fp32: the same on every CPU).
+TINY_CORPUS_ARGS = ["--objects", "big_yellow die", "--actions", "push,lift", "--trials", "1",
+                    "--resolution", "48x36", "--vgg-weights", "random", "--vgg-size", "32",
+                    "--vgg-precision", "fp32", "--workers", "1", "--quiet"]
+
+
 @pytest.fixture(scope="session")
 def tiny_corpus(tmp_path_factory):
-    """A recorded corpus of 2 samples (big_yellow die: push, lift) at 48x36 with the teacher
-    camera and visual features (about a minute on 2 cores), shared by the view and export tests."""
+    """The corpus of TINY_CORPUS_ARGS (about a minute on 2 cores), shared by the view, export and
+    corpus-identity tests."""
     from collect.cli import main
 
     out = tmp_path_factory.mktemp("tiny") / "corpus"
-    assert main(["run", "--out", str(out), "--objects", "big_yellow die", "--actions", "push,lift",
-                 "--trials", "1", "--resolution", "48x36", "--vgg-weights", "random", "--vgg-size", "32",
-                 "--workers", "1", "--quiet"]) == 0
+    assert main(["run", "--out", str(out), *TINY_CORPUS_ARGS]) == 0
     return out
 
 
