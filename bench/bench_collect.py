@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from collect import emil_files as ef
+from collect import layout, wav_file
 from collect.corpus import make_plan
 from collect.preprocess import mfcc_frames, sensorimotor_stream, smoothed_streams
 from collect.sample_writer import synced_rows, write_recording
@@ -128,7 +128,7 @@ def main() -> None:
         cam = CameraSettings(width=plan.width, height=plan.height, renderer=plan.renderer)
         model = load_fc6_model("random", seed=0, precision=plan.vgg_precision)[0]
         # warm up librosa and torch so the first sample's figures carry no import/JIT cost
-        mfcc_frames(np.zeros((48000, 2), np.float32), ef.WAV_SAMPLE_RATE, 10, 0.1)
+        mfcc_frames(np.zeros((48000, 2), np.float32), wav_file.WAV_SAMPLE_RATE, 10, 0.1)
         fc6_features(model, np.zeros((2, 48, 64, 3), np.uint8), args.vgg_size)
         warm_up()
         rows = []
@@ -148,7 +148,7 @@ def main() -> None:
                 n = rec.episode.n_frames
                 data = synced_rows(rec, 0.5)
                 t = time.perf_counter()
-                mfcc_frames(rec.audio, ef.WAV_SAMPLE_RATE, n, rec.audio_lead_s)
+                mfcc_frames(rec.audio, wav_file.WAV_SAMPLE_RATE, n, rec.audio_lead_s)
                 t_mfcc = time.perf_counter() - t
                 t = time.perf_counter()
                 smoothed_streams(sensorimotor_stream(data))
@@ -164,7 +164,7 @@ def main() -> None:
                 reps.append(dict(physics=s["physics"], render=s["render"], box=box, audio=s["audio"], mfcc=t_mfcc,
                                  sm=t_sm, write=t_write, whole=whole, floor=t_floor))
             t = time.perf_counter()  # production: the written folder's view, decoded and cropped
-            sample_fc6(model, ef.sample_dir(plan.out / f"repeat{args.repeats - 1}", job.action, job.sample_number),
+            sample_fc6(model, layout.sample_dir(plan.out / f"repeat{args.repeats - 1}", job.action, job.sample_number),
                        plan.vision())
             t_vgg = time.perf_counter() - t
             rows.append(dict(sample=f"{action} {obj}", frames=n, vgg=t_vgg, **{k: min(x[k] for x in reps) for k in reps[0]}))

@@ -7,7 +7,9 @@
     view      a Rerun recording of one sample (needs the viz extra)
     export    the corpus as a Hugging Face datasets dataset (needs the hf extra)
 
-Bad input gets one line on stderr and exit code 2 before any work starts.
+Exit codes: 0 done (verify: every rule passes); 1 the work ran but failed (run: a sample
+failed; verify: a rule failed, each failure listed); 2 bad input, one `error:` line on stderr
+before any work starts; 130 interrupted (run, features: run the same command again).
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from collect.corpus import DEFAULT_VGG_PRECISION, DEFAULT_VGG_SIZE, DEFAULT_VGG_VIEW
+from collect.corpus import DEFAULT_RESOLUTION_TEXT, PACKED_SM_KEYS, CorpusPlan
 
 PRESETS = {
     # a few samples at low resolution for CI and smoke tests (about 1-2 minutes on 2 cores)
@@ -43,10 +45,11 @@ def _run(args: argparse.Namespace) -> int:
         preset.get(name, default)  # noqa: E731
     try:
         plan = make_plan(
-            args.out, objects=pick("objects", "all"), actions=pick("actions", "all"), trials=pick("trials", 2),
-            seed=args.seed, workers=args.workers, resolution=pick("resolution", "192x144"), renderer=args.renderer,
+            args.out, objects=pick("objects", "all"), actions=pick("actions", "all"),
+            trials=pick("trials", CorpusPlan.trials), seed=args.seed, workers=args.workers,
+            resolution=pick("resolution", DEFAULT_RESOLUTION_TEXT), renderer=args.renderer,
             teacher=args.teacher, teacher_camera=args.teacher_camera, features=args.features,
-            vgg_weights=args.vgg_weights, vgg_size=pick("vgg_size", DEFAULT_VGG_SIZE),
+            vgg_weights=args.vgg_weights, vgg_size=pick("vgg_size", CorpusPlan.vgg_size),
             vgg_view=args.vgg_view, vgg_precision=args.vgg_precision, png_frames=args.png_frames,
             plots=args.plots, packed_sm=args.packed_sm)
     except PlanError as exc:
@@ -56,13 +59,14 @@ def _run(args: argparse.Namespace) -> int:
 
 def _features(args: argparse.Namespace) -> int:
     """Re-derive the visual features of a recorded corpus with the settings given."""
-    from collect.corpus import PlanError, is_corpus, make_plan, read_settings
+    from collect.corpus import PlanError, check_corpus_dir, make_plan, read_settings
 
     out = Path(args.corpus)
-    if not out.is_dir() or not is_corpus(out):
-        return _error(f"{out}: not a corpus folder (no .collect/settings.json)")
     try:
+        check_corpus_dir(out)
         s = read_settings(out)
+        if s is None:
+            raise PlanError(f"{out}: not a corpus of `collect run` (no .collect/settings.json)")
         plan = make_plan(
             out, objects=",".join(s["objects"]), actions=",".join(s["actions"]), trials=s["trials"],
             seed=s["seed"], workers=args.workers, resolution=f"{s['width']}x{s['height']}",
@@ -106,12 +110,13 @@ def _execute(plan, args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from collect.corpus_verify import verify_corpus_dir
+    from collect.corpus import PlanError
+    from collect.verify import verify_corpus
 
-    corpus = Path(args.corpus)
-    if not corpus.is_dir():
-        return _error(f"corpus folder {corpus} does not exist")
-    failures, n = verify_corpus_dir(corpus, decode_videos=not args.fast)
+    try:
+        failures, n = verify_corpus(args.corpus, decode_videos=not args.fast)
+    except PlanError as exc:
+        return _error(str(exc))
     for f in failures:
         print(f)
     by_sample = {f.sample for f in failures if f.sample}
@@ -138,25 +143,26 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _vision_options(p: argparse.ArgumentParser, size_default: int | None) -> None:
+    from collect.vision_features import PRECISIONS
     from collect.vision_views import VIEWS
 
-    p.add_argument("--vgg-weights", default="auto",
+    p.add_argument("--vgg-weights", default=CorpusPlan.vgg_weights,
                    help="auto (imagenet if cached, else random with a warning; never downloads), imagenet "
                         "(downloaded into the torch hub cache if missing), random, or a state-dict file "
                         "(default %(default)s)")
     p.add_argument("--vgg-size", type=int, default=size_default,
-                   help=f"VGG16 input size in px, >= 32 (default {DEFAULT_VGG_SIZE})")
-    p.add_argument("--vgg-view", default=DEFAULT_VGG_VIEW, choices=VIEWS,
+                   help=f"VGG16 input size in px, >= 32 (default {CorpusPlan.vgg_size})")
+    p.add_argument("--vgg-view", default=CorpusPlan.vgg_view, choices=VIEWS,
                    help="what VGG16 sees of the right eye: full frame, EMIL's table crop, or a square that "
                         "follows the object's ground-truth box (simulator knowledge; default %(default)s)")
-    p.add_argument("--vgg-precision", default=DEFAULT_VGG_PRECISION, choices=("auto", "fp32", "bf16"),
+    p.add_argument("--vgg-precision", default=CorpusPlan.vgg_precision, choices=("auto", *PRECISIONS),
                    help="auto: bf16 where the CPU has AMX/AVX512-BF16, else fp32 (default %(default)s)")
 
 
 def _view(args: argparse.Namespace) -> int:
     import os
 
-    from collect import emil_files as ef
+    from collect import emil_sample, layout
     from collect.extras import MissingExtra
     from collect.rerun_view import record_sample
 
@@ -169,14 +175,14 @@ def _view(args: argparse.Namespace) -> int:
         return _error("--spawn needs a display (DISPLAY is not set): write a file with --out and open it "
                       "with `rerun FILE.rrd` where there is one")
     try:
-        ef.read_sample(sample)
-    except ef.EmilFormatError as exc:
+        emil_sample.read_sample(sample)
+    except layout.EmilFormatError as exc:
         return _error(f"{sample} is not a sample folder: {exc}")
     try:
         out = record_sample(sample, args.out, spawn=args.spawn)
     except MissingExtra as exc:
         return _error(f"the viewer needs {exc}")
-    except (ef.EmilFormatError, ValueError) as exc:
+    except (layout.EmilFormatError, ValueError) as exc:
         return _error(f"{sample}: {exc}")
     if out is not None:
         print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): open it with `rerun {out}`")
@@ -184,7 +190,7 @@ def _view(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from collect import emil_files as ef
+    from collect import layout
     from collect.extras import MissingExtra
     from collect.hf_export import ExportError, check_export, export_hf
 
@@ -196,13 +202,16 @@ def _export(args: argparse.Namespace) -> int:
         return _error(str(exc))
     except MissingExtra as exc:
         return _error(f"the export needs {exc}")
-    except ef.EmilFormatError as exc:
+    except layout.EmilFormatError as exc:
         return _error(f"{args.corpus}: {exc}")
     print(summary.line())
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from collect.language import ACTIONS
+    from nico_sim.cameras import RENDERERS
+
     parser = _Parser(prog="python -m collect", description=__doc__,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -211,22 +220,22 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--preset", choices=sorted(PRESETS), help="small: 2 objects x push,lift x 1 trial at "
                      "96x72, VGG input 32 px (explicit options override it)")
     run.add_argument("--objects", help="'all' (default) or comma-separated catalog names")
-    run.add_argument("--actions", help="'all' (default) or comma-separated: push,pull,lift,scoot")
-    run.add_argument("--trials", type=int, help="trials per (object, action), >= 1 (default 2)")
-    run.add_argument("--seed", type=int, default=0, help="corpus seed (default 0)")
-    run.add_argument("--workers", type=int, help="worker processes (default: all cores)")
-    run.add_argument("--resolution", help="eye camera WIDTHxHEIGHT, even (default 192x144)")
-    run.add_argument("--renderer", default="tiny", help="tiny (default) or egl")
-    run.add_argument("--teacher", action=argparse.BooleanOptionalAction, default=True,
+    run.add_argument("--actions", help=f"'all' (default) or comma-separated: {','.join(ACTIONS)}")
+    run.add_argument("--trials", type=int, help=f"trials per (object, action), >= 1 (default {CorpusPlan.trials})")
+    run.add_argument("--seed", type=int, default=CorpusPlan.seed, help="corpus seed (default %(default)s)")
+    run.add_argument("--workers", type=int, help="worker processes, >= 1 (default: all cores)")
+    run.add_argument("--resolution", help=f"eye camera WIDTHxHEIGHT, even (default {DEFAULT_RESOLUTION_TEXT})")
+    run.add_argument("--renderer", default=CorpusPlan.renderer, help=f"{' or '.join(RENDERERS)} (default %(default)s)")
+    run.add_argument("--teacher", action=argparse.BooleanOptionalAction, default=CorpusPlan.teacher_data,
                      help="teacher data: packed/teacher.npz with 12 synonym/noise pairs per sample (default on); "
                           "--no-teacher also skips the teacher camera unless --teacher-camera is given")
     run.add_argument("--teacher-camera", action=argparse.BooleanOptionalAction, default=None,
                      help="render the caregiver's camera into teacher_cam_vision_full.mp4 (default: as --teacher)")
-    run.add_argument("--features", action=argparse.BooleanOptionalAction, default=True,
+    run.add_argument("--features", action=argparse.BooleanOptionalAction, default=CorpusPlan.features,
                      help="VGG16 fc6 -> PCA 19 visual features 'vi' (default on)")
     _vision_options(run, size_default=None)
-    run.add_argument("--packed-sm", default="sm", help="sensorimotor stream of the packed sets: sm (default) or "
-                     "sm_smooth3/5/7/9")
+    run.add_argument("--packed-sm", default=CorpusPlan.packed_sm, help="sensorimotor stream of the packed sets: "
+                     f"{', '.join(PACKED_SM_KEYS)} (default %(default)s)")
     run.add_argument("--png-frames", action="store_true", help="also write raw camera1/ camera2/ PNG frames")
     run.add_argument("--plots", action="store_true", help="write overview figures into <out>/plots/")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -234,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     feat = sub.add_parser("features", help="(re)compute the visual features of a recorded corpus with other "
                           "settings (fc6 cached per setting; PCA, vi, packed sets and manifest redone)")
     feat.add_argument("corpus")
-    _vision_options(feat, size_default=DEFAULT_VGG_SIZE)
+    _vision_options(feat, size_default=CorpusPlan.vgg_size)
     feat.add_argument("--workers", type=int, help="worker processes for fc6 (default: all cores)")
     feat.add_argument("--quiet", action="store_true", help="no progress bar")
     feat.set_defaults(func=_features)

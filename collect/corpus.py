@@ -24,20 +24,18 @@ import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from collect import emil_files as ef
+from collect import atomic
+from collect.layout import DB_FILE, SETTINGS_FILE, STATE_DIR, db_path, list_sample_dirs, state_path
 from collect.preprocess import derive_seed
 from collect.vision_features import DEFAULT_INPUT_SIZE
 
-STATE_DIR = ".collect"
-SETTINGS_FILE = "settings.json"
-CORPUS_MANIFEST = "manifest.json"
 DEFAULT_TRIALS = 2
 DEFAULT_SEED = 0
 DEFAULT_RESOLUTION = (192, 144)
 DEFAULT_VGG_SIZE = DEFAULT_INPUT_SIZE  # 64 px: see the README on what each size costs
 DEFAULT_VGG_VIEW = "object"
 DEFAULT_VGG_PRECISION = "auto"
-TEACHER_PAIRS = 12
+DEFAULT_WORKERS = os.cpu_count() or 1  # all cores
 PACKED_SM_KEYS = ("sm", "sm_smooth3", "sm_smooth5", "sm_smooth7", "sm_smooth9")
 # Settings that must agree between runs into one corpus folder.
 SAMPLE_SETTINGS = ("seed", "width", "height", "renderer", "teacher_camera", "png_frames",
@@ -75,7 +73,7 @@ class CorpusPlan:
     actions: tuple[str, ...]
     trials: int = DEFAULT_TRIALS
     seed: int = DEFAULT_SEED
-    workers: int = 1
+    workers: int = DEFAULT_WORKERS
     width: int = DEFAULT_RESOLUTION[0]
     height: int = DEFAULT_RESOLUTION[1]
     renderer: str = "tiny"
@@ -85,7 +83,7 @@ class CorpusPlan:
     vgg_weights: str = "auto"
     vgg_size: int = DEFAULT_VGG_SIZE
     vgg_view: str = DEFAULT_VGG_VIEW
-    vgg_precision: str = "fp32"
+    vgg_precision: str = DEFAULT_VGG_PRECISION  # make_plan stores it resolved (fp32 or bf16)
     png_frames: bool = False
     plots: bool = False
     packed_sm: str = "sm"
@@ -117,30 +115,23 @@ class CorpusPlan:
         return vision_settings(self.settings_record())
 
 
-def weights_description(weights: str) -> str:
-    """The manifest's description of resolved VGG16 weights (as load_fc6_model gives it)."""
-    if weights == "random":
-        return "random:seed=0"
-    if weights == "imagenet":
-        return "imagenet:IMAGENET1K_V1"
-    return f"file:{Path(weights)}:sha256={ef.sha256_file(weights)[:16]}"
-
-
 def vision_settings(settings: dict):
     """The VisionSettings of a stored settings record (None when it has no features)."""
     from collect.vision_views import VisionSettings
 
     if not settings.get("features"):
         return None
+    from collect.vision_features import resolve_precision, weights_description
+
     return VisionSettings(weights_description(settings["vgg_weights"]),
                           settings.get("vgg_view", "full"), int(settings["vgg_size"]),
-                          settings.get("vgg_precision", "fp32"))
+                          resolve_precision(settings.get("vgg_precision", "fp32")))
 
 
 def _all_actions() -> tuple[str, ...]:
-    from nico_sim.actions import ACTIONS
+    from collect.language import ACTIONS
 
-    return tuple(ACTIONS)
+    return ACTIONS
 
 
 def sample_number(object_name: str, action: str, trial: int, all_objects: tuple[str, ...],
@@ -210,7 +201,22 @@ def parse_resolution(text: str) -> tuple[int, int]:
 
 def is_corpus(path: Path) -> bool:
     """Whether a folder holds a corpus written by this tool (or EMIL's db)."""
-    return (path / STATE_DIR / SETTINGS_FILE).is_file() or ef.db_path(path).is_file()
+    return state_path(path, SETTINGS_FILE).is_file() or db_path(path).is_file()
+
+
+def check_corpus_dir(corpus: Path | str) -> Path:
+    """A corpus to read (verify, info, features) must be a folder holding one: its settings,
+    its sample database or sample folders. PlanError (one line) otherwise."""
+    corpus = Path(corpus)
+    if not corpus.exists():
+        raise PlanError(f"corpus folder {corpus} does not exist")
+    if not corpus.is_dir():
+        raise PlanError(f"{corpus} is not a folder")
+    if not (is_corpus(corpus) or list_sample_dirs(corpus)):
+        what = "is empty" if not any(corpus.iterdir()) else "holds no corpus"
+        raise PlanError(f"{corpus} {what}: no {STATE_DIR}/{SETTINGS_FILE}, {DB_FILE} or "
+                        f"<action>/<number>/ sample folders")
+    return corpus
 
 
 def check_output_dir(out: Path) -> None:
@@ -221,7 +227,7 @@ def check_output_dir(out: Path) -> None:
         raise PlanError(f"--out {out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not is_corpus(out):
         raise PlanError(f"--out {out}: folder holds files but no corpus (no {STATE_DIR}/{SETTINGS_FILE} "
-                        f"or {ef.DB_FILE}); choose a new or empty folder")
+                        f"or {DB_FILE}); choose a new or empty folder")
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / f".write-probe-{os.getpid()}"
@@ -232,40 +238,18 @@ def check_output_dir(out: Path) -> None:
 
 
 def check_vgg_weights(weights: str) -> None:
-    """'auto', 'random', 'imagenet' (downloaded into the torch hub cache when missing: the
-    download happens here, before any work) or an existing file."""
-    if weights in ("auto", "random"):
-        return
-    if weights == "imagenet":
-        from collect.vision_features import VisionWeightsError, download_imagenet_weights
+    """--vgg-weights must be usable (``vision_features.check_weights``; 'imagenet' is
+    downloaded here, before any work); PlanError otherwise."""
+    from collect.vision_features import VisionWeightsError, check_weights
 
-        try:
-            download_imagenet_weights()
-        except VisionWeightsError as exc:
-            raise PlanError(f"--vgg-weights imagenet: {exc}") from None
-        return
-    if not Path(weights).is_file():
-        raise PlanError(f"--vgg-weights {weights!r}: no such file; allowed are auto, imagenet, random "
-                        f"or an existing VGG16 state-dict file")
-    from collect.vision_features import VisionWeightsError, load_fc6_model
-
-    try:  # a malformed file is refused here, not by every worker after the run has started
-        load_fc6_model(weights)
+    try:
+        check_weights(weights)
     except VisionWeightsError as exc:
-        raise PlanError(f"--vgg-weights {weights!r}: {str(exc).splitlines()[0]}") from None
-
-
-def resolve_vgg_weights(weights: str) -> str:
-    """'auto' -> 'imagenet' when cached, else 'random' (the CLI warns); others unchanged."""
-    if weights != "auto":
-        return weights
-    from collect.vision_features import imagenet_cache_path
-
-    return "imagenet" if imagenet_cache_path().is_file() else "random"
+        raise PlanError(f"--vgg-weights {weights!r}: {exc}") from None
 
 
 def read_settings(out: Path) -> dict | None:
-    path = Path(out) / STATE_DIR / SETTINGS_FILE
+    path = state_path(out, SETTINGS_FILE)
     if not path.is_file():
         return None
     try:
@@ -296,26 +280,29 @@ def write_settings(plan: CorpusPlan) -> None:
     doc["objects"] = sorted(set(old.get("objects", [])) | set(doc["objects"]))
     doc["actions"] = sorted(set(old.get("actions", [])) | set(doc["actions"]))
     doc["trials"] = max(int(old.get("trials", 0)), doc["trials"])
-    state = Path(plan.out) / STATE_DIR
-    state.mkdir(parents=True, exist_ok=True)
-    tmp = state / f"{SETTINGS_FILE}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(doc, indent=1) + "\n", "utf-8")
-    os.replace(tmp, state / SETTINGS_FILE)
+    path = state_path(plan.out, SETTINGS_FILE)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(path, json.dumps(doc, indent=1) + "\n")
 
 
-def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trials: int = DEFAULT_TRIALS,
-              seed: int = DEFAULT_SEED, workers: int | None = None, resolution: str = "192x144",
-              renderer: str = "tiny", teacher: bool = True, teacher_camera: bool | None = None,
-              features: bool = True, vgg_weights: str = "auto", vgg_size: int = DEFAULT_VGG_SIZE,
-              vgg_view: str = DEFAULT_VGG_VIEW, vgg_precision: str = DEFAULT_VGG_PRECISION,
-              png_frames: bool = False, plots: bool = False, packed_sm: str = "sm",
-              vision_change: bool = False) -> CorpusPlan:
+DEFAULT_RESOLUTION_TEXT = f"{DEFAULT_RESOLUTION[0]}x{DEFAULT_RESOLUTION[1]}"
+
+
+def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trials: int = CorpusPlan.trials,
+              seed: int = CorpusPlan.seed, workers: int | None = None, resolution: str = DEFAULT_RESOLUTION_TEXT,
+              renderer: str = CorpusPlan.renderer, teacher: bool = CorpusPlan.teacher_data,
+              teacher_camera: bool | None = None, features: bool = CorpusPlan.features,
+              vgg_weights: str = CorpusPlan.vgg_weights, vgg_size: int = CorpusPlan.vgg_size,
+              vgg_view: str = CorpusPlan.vgg_view, vgg_precision: str = CorpusPlan.vgg_precision,
+              png_frames: bool = CorpusPlan.png_frames, plots: bool = CorpusPlan.plots,
+              packed_sm: str = CorpusPlan.packed_sm, vision_change: bool = False) -> CorpusPlan:
     """Validate every input (catalog vocabulary included) and build the plan; PlanError on
-    the first bad value. Nothing is written except a removed probe file in `out` (and, for
-    --vgg-weights imagenet, the downloaded weights in the torch hub cache).
+    the first bad value. The defaults are CorpusPlan's (the CLI shows the same ones; a
+    ``workers`` of None means all cores). Nothing is written except a removed probe file in
+    `out` (and, for --vgg-weights imagenet, the downloaded weights in the torch hub cache).
     ``vision_change``: the plan may change an existing corpus's visual-feature settings."""
     from collect.language import VocabularyError, check_catalog
-    from collect.vision_features import PRECISIONS, VisionWeightsError, resolve_precision
+    from collect.vision_features import PRECISIONS, VisionWeightsError, resolve_precision, resolve_weights
     from collect.vision_views import VIEWS
     from nico_sim.cameras import RENDERERS
 
@@ -327,7 +314,7 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
         raise PlanError(str(exc).splitlines()[0]) from None
     if isinstance(trials, bool) or int(trials) < 1:
         raise PlanError(f"--trials {trials}: must be an integer >= 1")
-    n_workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    n_workers = DEFAULT_WORKERS if workers is None else int(workers)
     if n_workers < 1:
         raise PlanError(f"--workers {workers}: must be an integer >= 1")
     width, height = parse_resolution(resolution)
@@ -346,7 +333,7 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
         raise PlanError(f"--packed-sm {packed_sm!r}: allowed are {', '.join(PACKED_SM_KEYS)}")
     if features:
         check_vgg_weights(vgg_weights)
-        vgg_weights = resolve_vgg_weights(vgg_weights)
+        vgg_weights = resolve_weights(vgg_weights)
     plan = CorpusPlan(
         out=Path(out), objects=obj, actions=act, trials=int(trials), seed=int(seed), workers=n_workers,
         width=width, height=height, renderer=renderer, teacher_data=bool(teacher),

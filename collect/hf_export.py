@@ -26,11 +26,11 @@ from typing import Callable
 
 import numpy as np
 
-from collect import emil_files as ef
+from collect import atomic, features_file, layout, motor_columns, sample_manifest, synced_csv, wav_file
 from collect.extras import require
 from collect.language import encode_phonemes
-from collect.packing import sample_rows
-from collect.sample_writer import read_boxes
+from collect.pack_corpus import sample_rows
+from collect.boxes_file import read_boxes
 
 FORMATS = ("hf",)
 SHARD_BYTES = 256 << 20  # about this many bytes of wav + video per shard
@@ -90,10 +90,10 @@ def features(with_vi: bool):
         "object_color": text, "trial": i32, "seed": Value("int64"), "label": text, "words": List(text),
         "phonemes": List(text), "phoneme_ids": List(Value("int16")), "success": Value("bool"),
         "outcome": text, "phases": List(text), "meta": text, "frame_isotime": List(text),
-        "positions": Array2D((None, len(ef.MOTORS)), "float64"),
-        "currents": Array2D((None, len(ef.MOTORS)), "float64"), "touch": Array2D((None, 3), "float64"),
+        "positions": Array2D((None, len(motor_columns.MOTORS)), "float64"),
+        "currents": Array2D((None, len(motor_columns.MOTORS)), "float64"), "touch": Array2D((None, 3), "float64"),
         "touch_count": List(Value("int64")), "boxes": Array2D((None, len(BOX_FIELDS)), "int32"),
-        "audio": Audio(sampling_rate=ef.WAV_SAMPLE_RATE, decode=False), "audio_start_isotime": text,
+        "audio": Audio(sampling_rate=wav_file.WAV_SAMPLE_RATE, decode=False), "audio_start_isotime": text,
         "left_video": Video(decode=False), "right_video": Video(decode=False),
         "au": Array2D((None, 13), "float32"), "sm": Array2D((None, 16), "float32"),
         "vi": Array2D((None, 19), "float32"),
@@ -113,12 +113,12 @@ def _storage_features(feats):
 
 
 def sample_record(sample_dir: Path, streams: dict) -> dict:
-    """One row of the dataset from a sample folder and its `packing.sample_rows` entry."""
-    m = ef.read_manifest(sample_dir)
-    right = ef.read_synced_csv(sample_dir / ef.synced_csv_name("right"))
-    wav = ef.find_wav(sample_dir)
-    if ef.wav_info(wav).sample_rate != ef.WAV_SAMPLE_RATE:
-        raise ef.EmilFormatError(f"{wav}: sample rate is not {ef.WAV_SAMPLE_RATE} Hz")
+    """One row of the dataset from a sample folder and its `pack_corpus.sample_rows` entry."""
+    m = sample_manifest.read_manifest(sample_dir)
+    right = synced_csv.read_synced_csv(sample_dir / layout.synced_csv_name("right"))
+    wav = wav_file.find_wav(sample_dir)
+    if wav_file.wav_info(wav).sample_rate != wav_file.WAV_SAMPLE_RATE:
+        raise layout.EmilFormatError(f"{wav}: sample rate is not {wav_file.WAV_SAMPLE_RATE} Hz")
     meta = {k: v for k, v in m.items() if k not in ("files", "format_version")}
     row = {
         "sample_id": streams["sample_id"], "action": m["action"], "sample_number": int(m["sample_number"]),
@@ -130,10 +130,10 @@ def sample_record(sample_dir: Path, streams: dict) -> dict:
         "phases": list(m.get("phases") or []), "meta": json.dumps(meta), "frame_isotime": right.isotime,
         "positions": right.positions, "currents": right.currents, "touch": right.touch_xyz,
         "touch_count": right.touch_count, "boxes": read_boxes(sample_dir).astype(np.int32),
-        "audio": {"bytes": wav.read_bytes(), "path": wav.name}, "audio_start_isotime": ef.wav_start_isotime(wav),
+        "audio": {"bytes": wav.read_bytes(), "path": wav.name}, "audio_start_isotime": wav_file.wav_start_isotime(wav),
     }
-    for cam in ef.CAMERAS:
-        video = sample_dir / ef.video_name(cam)
+    for cam in layout.CAMERAS:
+        video = sample_dir / layout.video_name(cam)
         row[f"{cam}_video"] = {"bytes": video.read_bytes(), "path": video.name}
     row.update(streams["streams"])
     return row
@@ -146,7 +146,7 @@ def check_export(corpus: Path | str, out: Path | str, fmt: str = "hf") -> list[P
         raise ExportError(f"unknown --format {fmt!r}: allowed are {', '.join(FORMATS)}")
     if not corpus.is_dir():
         raise ExportError(f"corpus folder {corpus} does not exist")
-    dirs = ef.list_sample_dirs(corpus)
+    dirs = layout.list_sample_dirs(corpus)
     if not dirs:
         raise ExportError(f"{corpus} holds no samples (no <action>/<number>/ folders)")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -161,10 +161,10 @@ def check_export(corpus: Path | str, out: Path | str, fmt: str = "hf") -> list[P
 def _stream_settings(corpus: Path, dirs: list[Path]) -> tuple[str, bool]:
     """(sensorimotor key of the packed sets, whether every sample has `vi`)."""
     from collect.corpus import read_settings
-    from collect.finalize import read_corpus_manifest
+    from collect.corpus_manifest import read_corpus_manifest
 
     settings = read_settings(corpus) or (read_corpus_manifest(corpus) or {}).get("settings") or {}
-    with_vi = all("vi" in ef.read_features(d) for d in dirs)
+    with_vi = all("vi" in features_file.read_features(d) for d in dirs)
     return settings.get("packed_sm", "sm"), with_vi
 
 
@@ -189,7 +189,7 @@ def _write_shards(dirs: list[Path], feats, sm_key: str, folder: Path, shard_byte
         streams["streams"] = {key: streams["streams"][key] for key in ("au", "sm", "vi") if key in feats}
         row = sample_record(d, streams)
         batch.append(row)
-        size += len(row["audio"]["bytes"]) + sum(len(row[f"{c}_video"]["bytes"]) for c in ef.CAMERAS)
+        size += len(row["audio"]["bytes"]) + sum(len(row[f"{c}_video"]["bytes"]) for c in layout.CAMERAS)
         if progress:
             progress(f"{k + 1}/{len(dirs)} {row['sample_id']}")
         if size >= shard_bytes:
@@ -214,7 +214,7 @@ def dataset_card(corpus: Path, out_name: str, n_rows: int, with_vi: bool) -> str
         info = corpus_info(corpus)
         summary = format_info(info)
     except PlanError:  # sample folders without a corpus's db, settings or manifest
-        info, summary = {}, f"{n_rows} sample folders; no corpus manifest, settings or {ef.DB_FILE}"
+        info, summary = {}, f"{n_rows} sample folders; no corpus manifest, settings or {layout.DB_FILE}"
     wordnet = files("collect").joinpath("data", LICENSE_FILE).read_text("utf-8")
     columns = "\n".join(f"| `{k}` | {v} |" for k, v in COLUMNS.items() if with_vi or k != "vi")
     return f"""---
@@ -283,20 +283,17 @@ def export_hf(corpus: Path | str, out: Path | str, shard_bytes: int = SHARD_BYTE
     dirs = check_export(corpus, out)
     datasets = require("datasets", "datasets", "hf")
     datasets.disable_progress_bars()
-    tmp = out.parent / f"{ef.TMP_PREFIX}{out.name}-{os.getpid()}"
-    cache = out.parent / f"{ef.TMP_PREFIX}{out.name}-{os.getpid()}-cache"
-    for path in (tmp, cache):
-        shutil.rmtree(path, ignore_errors=True)
+    cache = atomic.temp_path(out.with_name(f"{out.name}-cache"))  # datasets' own cache, removed after
+    shutil.rmtree(cache, ignore_errors=True)
     try:
-        sm_key, with_vi = _stream_settings(corpus, dirs)
-        feats = features(with_vi)
-        shards = _write_shards(dirs, feats, sm_key, tmp / PARQUET_DIR, shard_bytes, progress)
-        ds = datasets.Dataset.from_parquet([str(p) for p in shards], features=feats, cache_dir=str(cache))
-        ds.save_to_disk(str(tmp), num_shards=len(shards))
-        del ds
-        (tmp / "README.md").write_text(dataset_card(corpus, out.name, len(dirs), with_vi), "utf-8")
-        os.rename(tmp, out)
+        with atomic.atomic_dir(out) as tmp:
+            sm_key, with_vi = _stream_settings(corpus, dirs)
+            feats = features(with_vi)
+            shards = _write_shards(dirs, feats, sm_key, tmp / PARQUET_DIR, shard_bytes, progress)
+            ds = datasets.Dataset.from_parquet([str(p) for p in shards], features=feats, cache_dir=str(cache))
+            ds.save_to_disk(str(tmp), num_shards=len(shards))
+            del ds
+            (tmp / "README.md").write_text(dataset_card(corpus, out.name, len(dirs), with_vi), "utf-8")
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
         shutil.rmtree(cache, ignore_errors=True)
     return ExportSummary(out, len(dirs), len(shards), _folder_bytes(out), time.perf_counter() - t0)

@@ -6,8 +6,9 @@ import json
 from collections import Counter
 from pathlib import Path
 
-from collect import emil_files as ef
-from collect.corpus import STATE_DIR, PlanError, read_settings
+from collect import layout, sample_db, sample_manifest, sim_clock
+from collect.corpus import check_corpus_dir, read_settings
+from collect.layout import CORPUS_MANIFEST, packed_path
 
 
 def _folder_size(path: Path) -> int:
@@ -16,21 +17,17 @@ def _folder_size(path: Path) -> int:
 
 def corpus_info(corpus: Path | str) -> dict:
     """A plain-data description of the corpus (see ``format_info``)."""
-    corpus = Path(corpus)
-    if not corpus.is_dir():
-        raise PlanError(f"corpus folder {corpus} does not exist")
+    corpus = check_corpus_dir(corpus)
     settings = read_settings(corpus)
-    manifest_path = corpus / "manifest.json"
+    manifest_path = corpus / CORPUS_MANIFEST
     manifest = json.loads(manifest_path.read_text("utf-8")) if manifest_path.is_file() else None
-    if settings is None and manifest is None and not ef.db_path(corpus).is_file():
-        raise PlanError(f"{corpus} holds no corpus (no manifest.json, {STATE_DIR}/settings.json or {ef.DB_FILE})")
     per_action, per_object, success = Counter(), Counter(), Counter()
     frames = []
     prints = Counter()
-    for d in ef.list_sample_dirs(corpus):
+    for d in layout.list_sample_dirs(corpus):
         try:
-            m = ef.read_manifest(d)
-        except ef.EmilFormatError:
+            m = sample_manifest.read_manifest(d)
+        except layout.EmilFormatError:
             continue
         per_action[m["action"]] += 1
         per_object[m["object_name"]] += 1
@@ -39,8 +36,8 @@ def corpus_info(corpus: Path | str) -> dict:
         frames.append(int(m.get("n_frames", 0)))
         prints[m.get("code_fingerprint", "unknown")] += 1
     packed = {}
-    for variant in ("original", "teacher"):
-        path = corpus / "packed" / f"{variant}.npz"
+    for variant, teacher in (("original", False), ("teacher", True)):
+        path = packed_path(corpus, teacher)
         if path.is_file():
             import numpy as np
 
@@ -54,7 +51,7 @@ def corpus_info(corpus: Path | str) -> dict:
         "software_version": (manifest or {}).get("software_version"),
         "settings": settings or (manifest or {}).get("settings"),
         "vision_weights": (manifest or {}).get("vision_weights"),
-        "db_rows": ef.count_samples(corpus), "samples": sum(per_action.values()),
+        "db_rows": sample_db.count_samples(corpus), "samples": sum(per_action.values()),
         "per_action": dict(sorted(per_action.items())), "per_object": dict(sorted(per_object.items())),
         "achieved": dict(sorted(success.items())),
         "frames": {"min": min(frames, default=0), "max": max(frames, default=0),
@@ -87,7 +84,7 @@ def format_info(info: dict) -> str:
     if info.get("vision_weights"):
         lines.append(f"vision features: VGG16 fc6 -> PCA 19, weights {info['vision_weights']}")
     lines.append(f"durations: {fr['min']}..{fr['max']} frames (mean {fr['mean']:.0f}, "
-                 f"{fr['min'] / ef.FPS:.1f}..{fr['max'] / ef.FPS:.1f} s), total {fr['total'] / ef.FPS / 60:.1f} min")
+                 f"{fr['min'] / sim_clock.FPS:.1f}..{fr['max'] / sim_clock.FPS:.1f} s), total {fr['total'] / sim_clock.FPS / 60:.1f} min")
     lines.append("per action: " + ", ".join(
         f"{a} {n} (achieved {info['achieved'].get(a, 0)})" for a, n in info["per_action"].items()))
     lines.append(f"per object ({len(info['per_object'])}): " + ", ".join(

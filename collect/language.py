@@ -22,6 +22,10 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+# The real EMIL recording's object list (names as written; the sim builds 30 of them) is the
+# catalog's, which checks its entries against it.
+from nico_sim.objects.catalog import EMIL_OBJECT_NAMES
+
 ARPABET_PHONES: tuple[str, ...] = (
     "AA", "AE", "AH", "AO", "AW", "AY", "B", "CH", "D", "DH", "EH", "ER", "EY",
     "F", "G", "HH", "IH", "IY", "JH", "K", "L", "M", "N", "NG", "OW", "OY", "P",
@@ -45,21 +49,13 @@ PHONEME_INDEX: dict[str, int] = {p: i for i, p in enumerate(PHONEME_INVENTORY)}
 #   inventory (the paper's 4 punctuation symbols) so indices never change.
 
 
+# The four actions (the same as nico_sim.actions.ACTIONS, which cannot be imported here
+# without the kinematics: model imports this module; tests/test_language.py checks they agree).
 ACTIONS: tuple[str, ...] = ("push", "pull", "lift", "scoot")
 MAX_WORDS = 4
 UTTERANCE_END = "."
 TEACHER_VARIANTS_PER_SAMPLE = 12
 
-# The real EMIL recording's object list, names as written (the sim builds 30 of them).
-EMIL_OBJECT_NAMES: tuple[str, ...] = (
-    "blue ball", "blue_plush ball", "red_plush ball", "orange_plush ball", "white cube",
-    "big_yellow die", "medium_yellow die", "small_yellow die", "yellow sponge",
-    "green sponge", "blue tissues", "pink tissues", "yellow apple", "light_green apple",
-    "heavy_green apple", "realistic_green apple", "red car", "blue car", "yellow car",
-    "green car", "light tomato", "heavy tomato", "small_red ball", "large_red ball",
-    "small banana", "plush banana", "heavy banana", "aubergine banana", "yellow duck",
-    "purple duck", "orange fish", "yellow seal",
-)
 
 _WORD_RE = re.compile(r"^[a-z]+$")
 _STRESS_RE = re.compile(r"\d")

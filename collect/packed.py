@@ -8,27 +8,25 @@ with their common ``lengths``, the phoneme sequence (indices into the 44-symbol 
 name, shape and colour). A corpus may lack a stream (for example ``vi`` when it was
 collected without visual features); :attr:`PackedSet.modalities` says which are present.
 
-:func:`make_synthetic_corpus` writes a small corpus in this format whose streams actually
-carry the label (action in the motor trajectories and sounds, object shape, colour and
-identity in the visual features, weight in the motor currents), for tests and quick runs.
+`pack_rows` pads rows into a set: the one padding of both the recorded corpus's sets
+(``pack_corpus``) and the synthetic ones (``synthetic_corpus``).
 """
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
-from collect.language import PHONEME_INVENTORY, label_words, phoneme_indices
+from collect import atomic
+from collect.language import MAX_WORDS, PHONEME_INVENTORY, phoneme_indices
+from collect.layout import packed_path
 
 FORMAT_VERSION = 1
 STREAM_DIMS: dict[str, int] = {"au": 13, "sm": 16, "vi": 19}
 MODALITIES: tuple[str, ...] = tuple(STREAM_DIMS)
-MAX_WORDS = 4
-VARIANT_FILES: dict[bool, str] = {False: "original.npz", True: "teacher.npz"}
 _STRING_FIELDS = ("labels", "sample_id", "action", "object_name", "object_shape", "object_color")
 # Optional per-row object properties (float [N]; absent in sets written before they existed):
 # the mass in kg and the softness in [0, 1] of the object, from the catalog.
@@ -162,11 +160,6 @@ class PackedSet:
             raise CorpusError(f"words not in vocabulary: {', '.join(unknown[:5])}")
 
 
-def packed_path(corpus_dir: str | Path, teacher: bool = False) -> Path:
-    """Where the original (or teacher) packed set of a corpus lives."""
-    return Path(corpus_dir) / "packed" / VARIANT_FILES[bool(teacher)]
-
-
 def write_packed(path: str | Path, packed: PackedSet) -> Path:
     """Validate ``packed`` and write it to ``path`` atomically (temp file, then rename)."""
     packed.validate()
@@ -188,14 +181,8 @@ def write_packed(path: str | Path, packed: PackedSet) -> Path:
             arrays[name] = getattr(packed, name).astype(np.float32)
     for m in packed.modalities:
         arrays[m] = getattr(packed, m).astype(np.float32)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez_compressed(handle, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic.atomic_file(path) as tmp, open(tmp, "wb") as handle:
+        np.savez_compressed(handle, **arrays)
     return path
 
 
@@ -231,169 +218,43 @@ def load_packed(corpus_dir: str | Path, teacher: bool = False) -> PackedSet:
     return packed
 
 
-# --------------------------------------------------------------------------- synthetic corpus
-
-ACTIONS: tuple[str, ...] = ("push", "pull", "lift", "scoot")
-# (object name as EMIL writes it, shape category, colour, heavy?)
-SYNTHETIC_OBJECTS: tuple[tuple[str, str, str, bool], ...] = (
-    ("blue ball", "ball", "blue", False), ("blue_plush ball", "ball", "blue", False),
-    ("red_plush ball", "ball", "red", False), ("orange_plush ball", "ball", "orange", False),
-    ("white cube", "cube", "white", False), ("big_yellow die", "die", "yellow", True),
-    ("medium_yellow die", "die", "yellow", False), ("small_yellow die", "die", "yellow", False),
-    ("yellow sponge", "sponge", "yellow", False), ("green sponge", "sponge", "green", False),
-    ("blue tissues", "tissues", "blue", False), ("pink tissues", "tissues", "pink", False),
-    ("yellow apple", "fruit", "yellow", True), ("light_green apple", "fruit", "green", False),
-    ("heavy_green apple", "fruit", "green", True), ("realistic_green apple", "fruit", "green", True),
-    ("red car", "car", "red", True), ("blue car", "car", "blue", True),
-    ("yellow car", "car", "yellow", True), ("green car", "car", "green", True),
-    ("light tomato", "fruit", "red", False), ("heavy tomato", "fruit", "red", True),
-    ("small_red ball", "ball", "red", False), ("large_red ball", "ball", "red", True),
-    ("small banana", "fruit", "yellow", False), ("plush banana", "fruit", "yellow", False),
-    ("heavy banana", "fruit", "yellow", True), ("aubergine banana", "fruit", "purple", True),
-    ("yellow duck", "animal", "yellow", False), ("purple duck", "animal", "purple", False),
-    ("orange fish", "animal", "orange", False), ("yellow seal", "animal", "yellow", False),
-)
-# action synonyms for the synthetic teacher variants (verbs only; all pronounceable)
-_TEACHER_SYNONYMS: dict[str, tuple[str, ...]] = {
-    "push": ("press", "shove"), "pull": ("draw", "tug"),
-    "lift": ("raise", "hoist"), "scoot": ("slide", "glide"),
-}
-_SHAPES = tuple(sorted({o[1] for o in SYNTHETIC_OBJECTS}))
-_COLORS = tuple(sorted({o[2] for o in SYNTHETIC_OBJECTS}))
-
-
-def _structure(seed: int) -> dict[str, np.ndarray]:
-    """The fixed 'world' of the synthetic corpus: key poses, sound and visual signatures."""
-    rng = np.random.default_rng([seed, 7919])
-    return {
-        "poses": rng.uniform(0.15, 0.85, size=(len(ACTIONS), 4, 8)),  # 4 key poses x 8 joints
-        "sound": rng.normal(0.0, 1.0, size=(len(ACTIONS), 13)),
-        "shape_vis": rng.normal(0.0, 1.0, size=(len(_SHAPES), 19)),
-        "color_vis": rng.normal(0.0, 1.0, size=(len(_COLORS), 19)),
-        "object_vis": rng.normal(0.0, 0.5, size=(len(SYNTHETIC_OBJECTS), 19)),
-        "motion_vis": rng.normal(0.0, 1.0, size=(len(ACTIONS), 19)),
-        "friction": rng.normal(0.0, 0.7, size=(len(SYNTHETIC_OBJECTS), 13)),
-    }
-
-
-def _streams(world: dict[str, np.ndarray], action: int, obj: int, length: int,
-             steps: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One sample's au, sm, vi streams, zero after ``length``."""
-    s = np.linspace(0.0, 1.0, length)
-    heavy = SYNTHETIC_OBJECTS[obj][3]
-    # sensorimotor: smooth interpolation through the action's key poses, currents by weight
-    poses = world["poses"][action]
-    knots = np.linspace(0.0, 1.0, len(poses))
-    pos = np.stack([np.interp(s, knots, poses[:, j]) for j in range(8)], axis=1)
-    velocity = np.abs(np.gradient(pos, axis=0)) * length / 4.0
-    contact = np.exp(-((s - 0.5) / 0.2) ** 2)[:, None]
-    load = 0.35 if heavy else 0.1
-    cur = 0.2 + 0.3 * velocity + load * contact * (1.0 + 0.5 * (np.arange(8) % 3))
-    sm = np.concatenate([pos, cur], axis=1) + rng.normal(0.0, 0.02, size=(length, 16))
-    sm = np.clip(sm, 0.0, 1.0)
-    # auditory: motor sound signature while moving, object friction while in contact
-    moving = velocity.mean(axis=1, keepdims=True) / (velocity.mean() + 1e-9)
-    au = (0.6 * moving * world["sound"][action] + contact * world["friction"][obj]
-          + rng.normal(0.0, 0.3, size=(length, 13)))
-    # visual: object appearance (shape, colour, identity) plus the action's motion
-    shape = _SHAPES.index(SYNTHETIC_OBJECTS[obj][1])
-    color = _COLORS.index(SYNTHETIC_OBJECTS[obj][2])
-    look = world["shape_vis"][shape] + world["color_vis"][color] + world["object_vis"][obj]
-    vi = (0.5 * look[None, :] + 0.5 * s[:, None] * world["motion_vis"][action]
-          + rng.normal(0.0, 0.05, size=(length, 19)))
-    out = []
-    for array, dim in ((au, 13), (sm, 16), (vi, 19)):
-        padded = np.zeros((steps, dim), dtype=np.float32)
-        padded[:length] = array
-        out.append(padded)
-    return out[0], out[1], out[2]
-
-
-def make_synthetic_corpus(corpus_dir: str | Path, n_samples: int, seed: int, max_len: int = 740,
-                          min_len: int | None = None, teacher_variants: int = 2,
-                          max_phonemes: int = 25,
-                          modalities: tuple[str, ...] = MODALITIES) -> Path:
-    """Write ``<corpus_dir>/packed/original.npz`` (and ``teacher.npz`` if ``teacher_variants``).
-
-    ``n_samples`` interactions, each an (action, object) pair drawn with ``seed``, perception
-    length uniform in [``min_len`` (default 0.6 ``max_len``), ``max_len``]. The teacher set
-    holds every original pair plus ``teacher_variants`` copies with the verb replaced by a
-    synonym and Gaussian noise (sigma 0.01) on the perception, sharing the original's
-    ``sample_id``. ``modalities`` chooses which streams are written. Returns ``corpus_dir``.
-    """
-    if n_samples < 1:
-        raise CorpusError(f"n_samples must be at least 1, got {n_samples}")
-    min_len = max(2, int(0.6 * max_len)) if min_len is None else min_len
-    if not 2 <= min_len <= max_len:
-        raise CorpusError(f"need 2 <= min_len <= max_len, got {min_len} and {max_len}")
-    bad = [m for m in modalities if m not in STREAM_DIMS]
-    if bad or not modalities:
-        raise CorpusError(f"unknown modality {bad[0] if bad else '(none)'!r}; allowed: "
-                          f"{', '.join(MODALITIES)}")
-    rng = np.random.default_rng(seed)
-    world = _structure(seed)
-    actions = rng.integers(0, len(ACTIONS), size=n_samples)
-    objects = rng.integers(0, len(SYNTHETIC_OBJECTS), size=n_samples)
-    lengths = rng.integers(min_len, max_len + 1, size=n_samples)
-    rows = []
-    for i in range(n_samples):
-        streams = _streams(world, int(actions[i]), int(objects[i]), int(lengths[i]), max_len, rng)
-        name, shape, color, heavy = SYNTHETIC_OBJECTS[objects[i]]
-        action = ACTIONS[actions[i]]
-        soft = "plush" in name or shape == "sponge"
-        rows.append(dict(streams=streams, words=label_words(action, name), length=int(lengths[i]),
-                         sample_id=f"{action}/{i}", action=action, object_name=name,
-                         object_shape=shape, object_color=color, object_mass=0.11 if heavy else 0.03,
-                         object_softness=0.85 if soft else 0.1))
-    corpus_dir = Path(corpus_dir)
-    original = _pack_rows(rows, max_len, max_phonemes, modalities)
-    write_packed(packed_path(corpus_dir, teacher=False), original)
-    if teacher_variants > 0:
-        teacher_rows = []
-        for row in rows:
-            teacher_rows.append(row)
-            synonyms = _TEACHER_SYNONYMS[row["action"]]
-            for v in range(teacher_variants):
-                noisy = tuple(_noisy(s, row["length"], rng) for s in row["streams"])
-                words = [synonyms[v % len(synonyms)]] + row["words"][1:]
-                teacher_rows.append(dict(row, streams=noisy, words=words))
-        write_packed(packed_path(corpus_dir, teacher=True),
-                     _pack_rows(teacher_rows, max_len, max_phonemes, modalities))
-    return corpus_dir
-
-
-def _noisy(stream: np.ndarray, length: int, rng: np.random.Generator) -> np.ndarray:
-    out = stream.copy()
-    out[:length] += rng.normal(0.0, 0.01, size=(length, stream.shape[1])).astype(np.float32)
-    return out
-
-
-def _pack_rows(rows: list[dict], steps: int, max_phonemes: int,
-               modalities: tuple[str, ...]) -> PackedSet:
+def pack_rows(rows: list[dict], vocabulary: Sequence[str] = (), steps: int | None = None,
+              phoneme_width: int | None = None) -> PackedSet:
+    """Pad rows into a PackedSet. A row: ``streams`` {modality: float [length, dim]} (unpadded),
+    ``words``, ``length``, ``sample_id``, ``action``, ``object_name``, ``object_shape``,
+    ``object_color``, ``object_mass``, ``object_softness``. Streams are zero-padded to
+    ``steps`` (default: the longest row), phonemes -1-padded to ``phoneme_width`` (default:
+    the longest); the vocabulary is ``vocabulary`` plus the words used, sorted."""
     n = len(rows)
-    phonemes = np.full((n, max_phonemes), -1, dtype=np.int16)
-    phoneme_lengths = np.zeros(n, dtype=np.int32)
-    words = np.full((n, MAX_WORDS), "", dtype="<U16")
-    for i, row in enumerate(rows):
-        seq = phoneme_indices(row["words"])
-        if len(seq) > max_phonemes:
+    steps = max(r["length"] for r in rows) if steps is None else steps
+    seqs = [phoneme_indices(r["words"]) for r in rows]
+    width = max(len(s) for s in seqs) if phoneme_width is None else phoneme_width
+    phon = np.full((n, width), -1, dtype=np.int16)
+    words = np.full((n, MAX_WORDS), "", dtype="<U32")
+    for i, (row, seq) in enumerate(zip(rows, seqs)):
+        if len(seq) > width:
             raise CorpusError(f"utterance {' '.join(row['words'])!r} has {len(seq)} phonemes; "
-                              f"max_phonemes is {max_phonemes}")
-        phonemes[i, :len(seq)] = seq
-        phoneme_lengths[i] = len(seq)
+                              f"at most {width} fit")
+        phon[i, :len(seq)] = seq
+        if len(row["words"]) > MAX_WORDS:
+            raise ValueError(f"label {row['words']} has more than {MAX_WORDS} words")
         words[i, :len(row["words"])] = row["words"]
-    streams = {m: np.stack([row["streams"][k] for row in rows])
-               for k, m in enumerate(MODALITIES) if m in modalities}
-    vocabulary = np.array(sorted({w for row in rows for w in row["words"]}))
-    column = lambda key: np.array([row[key] for row in rows])  # noqa: E731
+    streams = {}
+    for m in rows[0]["streams"]:
+        dim = rows[0]["streams"][m].shape[1]
+        arr = np.zeros((n, steps, dim), dtype=np.float32)
+        for i, row in enumerate(rows):
+            arr[i, :row["length"]] = row["streams"][m]
+        streams[m] = arr
+    col = lambda key: np.array([r[key] for r in rows])  # noqa: E731
+    used = {w for r in rows for w in r["words"]}
+    vocab = sorted(set(vocabulary) | used)
     return PackedSet(
-        lengths=np.array([row["length"] for row in rows], dtype=np.int32),
-        phonemes=phonemes, phoneme_lengths=phoneme_lengths, words=words,
-        labels=np.array([" ".join(row["words"]) for row in rows]),
-        sample_id=column("sample_id"), action=column("action"),
-        object_name=column("object_name"), object_shape=column("object_shape"),
-        object_color=column("object_color"), vocabulary=vocabulary,
+        lengths=np.array([r["length"] for r in rows], dtype=np.int32), phonemes=phon,
+        phoneme_lengths=np.array([len(s) for s in seqs], dtype=np.int32), words=words,
+        labels=np.array([" ".join(r["words"]) for r in rows]), sample_id=col("sample_id"),
+        action=col("action"), object_name=col("object_name"), object_shape=col("object_shape"),
+        object_color=col("object_color"), vocabulary=np.array(vocab),
         au=streams.get("au"), sm=streams.get("sm"), vi=streams.get("vi"),
-        object_mass=column("object_mass").astype(np.float32),
-        object_softness=column("object_softness").astype(np.float32),
-    )
+        object_mass=col("object_mass").astype(np.float32),
+        object_softness=col("object_softness").astype(np.float32))

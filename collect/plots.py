@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from collect import emil_files as ef
+from collect import features_file, layout, sample_manifest, sim_clock, video_file
+from collect.layout import PLOTS_DIR
 
 
 def write_plots(corpus: Path | str) -> list[Path]:
@@ -19,18 +20,18 @@ def write_plots(corpus: Path | str) -> list[Path]:
     import matplotlib.pyplot as plt
 
     corpus = Path(corpus)
-    out_dir = corpus / "plots"
+    out_dir = corpus / PLOTS_DIR
     out_dir.mkdir(exist_ok=True)
     firsts = {}
-    for d in ef.list_sample_dirs(corpus):
+    for d in layout.list_sample_dirs(corpus):
         firsts.setdefault(d.parent.name, d)
     written = []
     for action, d in sorted(firsts.items()):
-        m = ef.read_manifest(d)
-        feats = ef.read_features(d)
+        m = sample_manifest.read_manifest(d)
+        feats = features_file.read_features(d)
         keys = [k for k in ("sm", "mfcc", "vi") if k in feats]
         fig, axes = plt.subplots(len(keys) + 1, 1, figsize=(9, 2.2 * (len(keys) + 1)), sharex=True)
-        t = np.arange(feats["sm"].shape[0]) / ef.FPS
+        t = np.arange(feats["sm"].shape[0]) / sim_clock.FPS
         axes[0].plot(t, feats["sm"][:, :8])
         axes[0].set_ylabel("positions\n(norm.)")
         axes[1].plot(t, feats["sm"][:, 8:])
@@ -49,7 +50,7 @@ def write_plots(corpus: Path | str) -> list[Path]:
     if firsts:
         fig, axes = plt.subplots(len(firsts), 3, figsize=(7, 1.9 * len(firsts)), squeeze=False)
         for row, (action, d) in enumerate(sorted(firsts.items())):
-            frames = ef.read_video(d / ef.video_name("right"))
+            frames = video_file.read_video(d / layout.video_name("right"))
             for col, k in enumerate((0, len(frames) // 2, len(frames) - 1)):
                 axes[row, col].imshow(frames[k])
                 axes[row, col].set_axis_off()

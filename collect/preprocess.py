@@ -12,7 +12,7 @@ later, or after its end) is taken as silence (zeros).
 
 Sensorimotor: the 8 arm/hand motors (ARM_MOTORS) give 16 columns, the 8 positions then the
 8 currents, normalised per joint by the same limits as the EMIL _norm CSV
-(`emil_files.normalise_positions/currents`). Smoothed versions average 3, 5, 7 or 9
+(`motor_columns.normalise_positions/currents`). Smoothed versions average 3, 5, 7 or 9
 consecutive rows centred on each row; at the two ends the first/last row is repeated
 (scipy.ndimage mode 'nearest'), so every version keeps T rows.
 
@@ -31,10 +31,11 @@ from typing import Mapping, TypeVar
 
 import numpy as np
 
-from collect.emil_files import (
-    ARM_MOTORS, FPS, MOTORS, SyncedData, audio_offset_s, find_wav, normalise_currents,
-    normalise_positions, read_synced_csv, read_wav, synced_csv_name,
-)
+from collect.layout import synced_csv_name
+from collect.motor_columns import ARM_MOTORS, MOTORS, normalise_currents, normalise_positions
+from collect.sim_clock import FPS
+from collect.synced_csv import SyncedData, read_synced_csv
+from collect.wav_file import audio_offset_s, find_wav, read_wav
 
 N_MFCC = 13
 MFCC_WINDOW_S = 0.060

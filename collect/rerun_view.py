@@ -22,14 +22,15 @@ timeline ``frame`` the camera frame index of the per-frame streams. Entities:
 from __future__ import annotations
 
 import json
-import os
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
 
-from collect import emil_files as ef
+from collect import atomic, emil_sample, layout, motor_columns, sim_clock, synced_csv, video_file, wav_file
 from collect.extras import require
-from collect.sample_writer import TEACHER_VIDEO, read_boxes
+from collect.boxes_file import read_boxes
+from collect.layout import TEACHER_VIDEO
 
 APP_ID = "nico_emil_sim"
 TIMELINE = "time"
@@ -45,14 +46,14 @@ TOUCH_AXES = ("x", "y", "z")
 TEXT_ENTITIES = ("sample/label", "sample/outcome", "sample/phases")
 
 
-def default_output(sample: ef.EmilSample) -> Path:
+def default_output(sample: emil_sample.EmilSample) -> Path:
     """`<action>_<number>.rrd` in the current folder."""
     return Path(f"{sample.manifest['action']}_{sample.manifest['sample_number']}.rrd")
 
 
 def stamps_ns(isotimes: list[str]) -> np.ndarray:
     """isotime stamps as datetime64[ns] (the values of timeline TIMELINE)."""
-    return np.array([np.datetime64(ef.parse_isotime(s), "ns") for s in isotimes])
+    return np.array([np.datetime64(sim_clock.parse_isotime(s), "ns") for s in isotimes])
 
 
 def _seconds_ns(seconds: np.ndarray) -> np.ndarray:
@@ -87,7 +88,7 @@ def _indexes(rr, times: np.ndarray, frames: bool = True) -> list:
 
 def _frame_times(times: np.ndarray, n: int) -> np.ndarray:
     """Stamps of n frames: the CSV's where it has them, then on at FPS."""
-    extra = times[0] + _seconds_ns(np.arange(len(times), n) / ef.FPS)
+    extra = times[0] + _seconds_ns(np.arange(len(times), n) / sim_clock.FPS)
     return np.concatenate([times[:n], extra])
 
 
@@ -95,13 +96,13 @@ def _log_video(rr, rec, entity: str, path: Path, times: np.ndarray) -> int:
     import cv2
 
     k = 0
-    for batch in ef.iter_video_batches(path, 64):
+    for batch in video_file.iter_video_batches(path, 64):
         blobs = []
         for frame in batch:
             ok, buf = cv2.imencode(".jpg", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR),
                                    [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
             if not ok:
-                raise ef.EmilFormatError(f"OpenCV cannot encode frame {k} of {path} as JPEG")
+                raise layout.EmilFormatError(f"OpenCV cannot encode frame {k} of {path} as JPEG")
             blobs.append(buf.tobytes())
         t = _frame_times(times, k + len(blobs))[k:]
         idx = [rr.TimeColumn(TIMELINE, timestamp=t), rr.TimeColumn(FRAME_TIMELINE, sequence=np.arange(k, k + len(t)))]
@@ -110,7 +111,7 @@ def _log_video(rr, rec, entity: str, path: Path, times: np.ndarray) -> int:
     return k
 
 
-def _log_boxes(rr, rec, sample: ef.EmilSample, times: np.ndarray) -> None:
+def _log_boxes(rr, rec, sample: emil_sample.EmilSample, times: np.ndarray) -> None:
     boxes = read_boxes(sample.path)
     n = min(len(boxes), len(times))
     boxes = boxes[:n]
@@ -122,10 +123,10 @@ def _log_boxes(rr, rec, sample: ef.EmilSample, times: np.ndarray) -> None:
                      [c.partition(visible.astype(np.int64)) for c in cols])
 
 
-def _log_motors_and_touch(rr, rec, data: ef.SyncedData, times: np.ndarray) -> None:
+def _log_motors_and_touch(rr, rec, data: synced_csv.SyncedData, times: np.ndarray) -> None:
     idx = _indexes(rr, times)
     for kind, values in (("position", data.positions), ("current", data.currents)):
-        for i, motor in enumerate(ef.MOTORS):
+        for i, motor in enumerate(motor_columns.MOTORS):
             rec.send_columns(f"motors/{kind}/{motor}", idx, rr.Scalars.columns(scalars=values[:, i]))
     for i, axis in enumerate(TOUCH_AXES):
         rec.send_columns(f"touch/{axis}", idx, rr.Scalars.columns(scalars=data.touch_xyz[:, i]))
@@ -161,8 +162,8 @@ def spectrogram_frames(audio: np.ndarray, sample_rate: int) -> tuple[np.ndarray,
 
 
 def _log_audio(rr, rec, wav: Path) -> None:
-    audio, sr = ef.read_wav(wav)
-    start = np.datetime64(ef.parse_isotime(ef.wav_start_isotime(wav)), "ns")
+    audio, sr = wav_file.read_wav(wav)
+    start = np.datetime64(sim_clock.parse_isotime(wav_file.wav_start_isotime(wav)), "ns")
     rec.set_time(TIMELINE, timestamp=start)
     rec.log("audio/wav", rr.AssetAudio(contents=wav.read_bytes(), media_type="audio/wav"))
     env = waveform_envelope(audio)
@@ -199,23 +200,21 @@ def record_sample(sample_dir: Path | str, out: Path | str | None = None, spawn: 
     atomically, or stream it to a spawned viewer (`spawn`). Returns the file written.
     Raises EmilFormatError for a folder that is not a sample, MissingExtra without rerun-sdk."""
     rr = require("rerun", "rerun-sdk", "viz")
-    sample = ef.read_sample(sample_dir)
+    sample = emil_sample.read_sample(sample_dir)
     teacher = (sample.path / TEACHER_VIDEO).is_file()
     rec = rr.RecordingStream(APP_ID, recording_id=sample.sample_id)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    tmp = None
-    if spawn:
-        rec.spawn(default_blueprint=_blueprint(teacher))
-    else:
-        out = Path(out) if out is not None else default_output(sample)
-        tmp = out.with_name(f"{ef.TMP_PREFIX}{os.getpid()}-{out.name}")
-        rec.save(tmp, default_blueprint=_blueprint(teacher))
-    try:
+    with ExitStack() as stack:
+        if spawn:
+            rec.spawn(default_blueprint=_blueprint(teacher))
+        else:
+            out = Path(out) if out is not None else default_output(sample)
+            rec.save(stack.enter_context(atomic.atomic_file(out)), default_blueprint=_blueprint(teacher))
         rec.send_recording_name(f"{sample.sample_id} {sample.manifest['label']}")
         _log_text(rr, rec, sample.manifest)
-        for cam in ef.CAMERAS:
-            _log_video(rr, rec, f"cameras/{cam}", sample.path / ef.video_name(cam),
+        for cam in layout.CAMERAS:
+            _log_video(rr, rec, f"cameras/{cam}", sample.path / layout.video_name(cam),
                        stamps_ns(sample.cameras[cam].isotime))
         right_times = stamps_ns(sample.cameras["right"].isotime)
         if teacher:
@@ -225,9 +224,4 @@ def record_sample(sample_dir: Path | str, out: Path | str | None = None, spawn: 
         _log_audio(rr, rec, sample.wav)
         rec.flush()
         rec.disconnect()
-        if tmp is not None:
-            os.replace(tmp, out)
-    finally:
-        if tmp is not None:
-            tmp.unlink(missing_ok=True)
     return out

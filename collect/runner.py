@@ -15,7 +15,6 @@ moment and starting the same command again gives the same corpus as one uninterr
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 import traceback
@@ -25,12 +24,13 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 
-from collect import emil_files as ef
-from collect.corpus import STATE_DIR, CorpusPlan, SampleJob, write_settings
-from collect.sample_writer import FC6_DIR
-
-TIMINGS_DIR = "timings"
-VISION_STATE = "vision.json"
+from collect import atomic
+from collect.corpus import CorpusPlan, SampleJob, write_settings
+from collect.finalize import finish_corpus
+from collect.layout import (
+    CORPUS_MANIFEST, RUN_LOCK, EmilFormatError, list_sample_dirs, sample_dir, state_path, timing_path,
+)
+from collect.sample_manifest import read_manifest
 
 # --------------------------------------------------------------------------------------
 # Worker side
@@ -44,6 +44,8 @@ def _init_worker(features: bool, vgg_weights: str, precision: str) -> None:
 
     torch.set_num_threads(1)
     if features:
+        from collect.vision_step import FC6Loader
+
         _WORKER["model"] = FC6Loader(vgg_weights, precision)()
 
 
@@ -117,38 +119,28 @@ class Summary:
 
 
 def _is_done(corpus: Path, job: SampleJob) -> bool:
-    d = ef.sample_dir(corpus, job.action, job.sample_number)
+    d = sample_dir(corpus, job.action, job.sample_number)
     if not d.is_dir():
         return False
     try:
-        m = ef.read_manifest(d)
-    except ef.EmilFormatError:
+        m = read_manifest(d)
+    except EmilFormatError:
         return False
     return m.get("object_name") == job.object_name and int(m.get("trial", -1)) == job.trial
 
 
 def clean_leftovers(corpus: Path) -> list[Path]:
-    """Remove what a killed run leaves: stale sample folders and temporary files."""
-    removed = ef.clean_stale_tmp(corpus)
-    fc6 = corpus / STATE_DIR / FC6_DIR
-    caches = [p for p in fc6.iterdir() if p.is_dir()] if fc6.is_dir() else []
-    for folder in (corpus, corpus / "packed", *caches, corpus / STATE_DIR / TIMINGS_DIR):
-        if folder.is_dir():
-            for p in folder.iterdir():
-                if p.is_file() and (p.name.startswith(ef.TMP_PREFIX) or p.name.endswith(".tmp")):
-                    p.unlink(missing_ok=True)
-                    removed.append(p)
-    return removed
+    """Remove what a killed run leaves: the temporary files and folders of dead writers
+    (``atomic.stale_temps``), anywhere in the corpus."""
+    return atomic.remove_stale_temps(corpus)
 
 
 def _save_timing(corpus: Path, result: dict) -> None:
     job = result["job"]
-    folder = corpus / STATE_DIR / TIMINGS_DIR
-    folder.mkdir(parents=True, exist_ok=True)
+    path = timing_path(corpus, job.action, job.sample_number)
+    path.parent.mkdir(parents=True, exist_ok=True)
     doc = {k: result[k] for k in ("seconds", "wall_s", "peak_rss_mb", "n_frames") if k in result}
-    tmp = folder / f"{ef.TMP_PREFIX}{os.getpid()}-{job.action}-{job.sample_number}.json"
-    tmp.write_text(json.dumps(doc) + "\n")
-    os.replace(tmp, folder / f"{job.action}-{job.sample_number}.json")
+    atomic.write_text(path, json.dumps(doc) + "\n")
 
 
 def _progress(total: int, initial: int, quiet: bool):
@@ -159,7 +151,8 @@ def _progress(total: int, initial: int, quiet: bool):
 
 
 def record_samples(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, quiet: bool = False) -> None:
-    """Record `jobs` with plan.workers spawn processes, inserting db rows as they finish."""
+    """Record `jobs` with plan.workers spawn processes (the database is written by the
+    finishing steps, from the complete folders)."""
     corpus = plan.out
     settings = plan.settings_record()
     if not jobs:
@@ -207,89 +200,12 @@ def _handle(corpus: Path, res: dict, summary: Summary) -> None:
     if not res.get("ok"):
         summary.failures.append((job.sample_id, res["error"]))
         return
-    d = ef.sample_dir(corpus, job.action, job.sample_number)
-    m = ef.read_manifest(d)
-    ef.insert_sample(corpus, ef.SampleRow(job.sample_number, job.object_name, job.action, m["timecode"]))
     _save_timing(corpus, res)
     summary.recorded += 1
     if not res["success"]:
         summary.not_achieved.append((job.sample_id, res["reason"]))
     if res["max_current"] > 1000.0:
         summary.high_current.append((job.sample_id, res["max_current"]))
-
-
-def _vision_up_to_date(corpus: Path, state: dict) -> bool:
-    from collect.vision_features import VISION_PCA_FILE
-
-    path = corpus / STATE_DIR / VISION_STATE
-    if not path.is_file() or not (corpus / VISION_PCA_FILE).is_file():
-        return False
-    try:
-        old = json.loads(path.read_text())
-    except ValueError:
-        return False
-    return old == state
-
-
-def _vision_state(dirs: list[Path], vision) -> dict:
-    """What the vision step's result depends on: every sample's manifest (which lists its
-    features.npz and videos) and the visual features' settings."""
-    return {"samples": [f"{d.parent.name}/{d.name}:{ef.sha256_file(d / ef.MANIFEST_FILE)[:16]}" for d in dirs],
-            **vision.as_dict()}
-
-
-@dataclass(frozen=True)
-class FC6Loader:
-    """Loads the fc6 model of a corpus in a worker process (picklable; one torch thread, the
-    same thread count as the recording workers: identical fc6 values)."""
-
-    weights: str
-    precision: str
-
-    def __call__(self):
-        import warnings
-
-        import torch
-
-        from collect.vision_features import load_fc6_model
-
-        torch.set_num_threads(1)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return load_fc6_model(self.weights, seed=0, precision=self.precision)[0]
-
-
-def finish_corpus(plan: CorpusPlan, quiet: bool = False, missing: list[str] = ()) -> str | None:
-    """The corpus-level steps (idempotent); returns the vision weights description."""
-    from collect import finalize
-    from collect.packing import pack_corpus
-
-    corpus = plan.out
-    say = (lambda s: None) if quiet else (lambda s: print(s, file=sys.stderr))
-    finalize.rebuild_db(corpus)
-    dirs = ef.list_sample_dirs(corpus)
-    if not dirs:
-        return None
-    weights_desc = None
-    vision = plan.vision()
-    if vision is not None:
-        weights_desc = vision.weights
-        if not _vision_up_to_date(corpus, _vision_state(dirs, vision)):
-            say(f"vision: PCA of VGG16 fc6 ({vision.view} view, {vision.size} px, {vision.precision}) "
-                f"over {len(dirs)} samples")
-            finalize.vision_step(corpus, FC6Loader(plan.vgg_weights, plan.vgg_precision), vision,
-                                 workers=plan.workers, progress=say)
-            state = _vision_state(dirs, vision)
-            (corpus / STATE_DIR / VISION_STATE).write_text(json.dumps(state))
-    say("packing the training sets")
-    from collect.language import vocabulary as catalog_vocabulary
-
-    settings = json.loads((corpus / STATE_DIR / "settings.json").read_text())
-    vocab = catalog_vocabulary(settings["objects"], settings["actions"], teacher=True)
-    pack_corpus(corpus, plan.seed, vocab, sm_key=plan.packed_sm, with_vi=plan.features,
-                teacher=plan.teacher_data)
-    finalize.write_corpus_manifest(corpus, settings, vocab, vision, missing=sorted(missing))
-    return weights_desc
 
 
 def run_corpus(plan: CorpusPlan, quiet: bool = False) -> Summary:
@@ -310,8 +226,8 @@ def _lock(corpus: Path):
 
     from collect.corpus import PlanError
 
-    (corpus / STATE_DIR).mkdir(parents=True, exist_ok=True)
-    fh = open(corpus / STATE_DIR / "run.lock", "w")
+    state_path(corpus).mkdir(parents=True, exist_ok=True)
+    fh = open(state_path(corpus, RUN_LOCK), "w")
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
@@ -323,17 +239,13 @@ def _lock(corpus: Path):
 def _run_locked(plan: CorpusPlan, quiet: bool, t0: float) -> Summary:
     corpus = plan.out
     write_settings(plan)
-    (corpus / "manifest.json").unlink(missing_ok=True)  # rewritten when the corpus is complete
+    (corpus / CORPUS_MANIFEST).unlink(missing_ok=True)  # rewritten when the corpus is complete
     clean_leftovers(corpus)
     jobs = plan.jobs()
     pending = [j for j in jobs if not _is_done(corpus, j)]
     summary = Summary(planned=len(jobs), already_present=len(jobs) - len(pending))
     record_samples(plan, pending, summary, quiet)
     finish_corpus(plan, quiet, missing=[sid for sid, _ in summary.failures])
-    if plan.plots:
-        from collect.plots import write_plots
-
-        write_plots(corpus)
-    summary.corpus_samples = len(ef.list_sample_dirs(corpus))
+    summary.corpus_samples = len(list_sample_dirs(corpus))
     summary.wall_s = time.perf_counter() - t0
     return summary

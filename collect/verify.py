@@ -1,370 +1,135 @@
-"""Integrity rules for an EMIL sample folder and a whole corpus.
+"""``python -m collect verify``: every rule of a corpus, the one verifier.
 
-EMIL's own rules (per sample): at least MIN_FRAMES frames; each camera's frame count
-equals its CSV row count; the two cameras differ by at most MAX_CAMERA_DIFF frames; the
-wav is at least as long as the video and at most MAX_WAV_EXTRA_S longer; every current
-within CURRENT_RANGE; every position within POSITION_RANGE_DEG; the change of an arm
-position (the 8 r_* motors, ARM_MOTORS) between consecutive rows at most MAX_ARM_STEP_DEG.
+Each sample folder is checked by ``sample_checks.verify_sample`` (EMIL's rules and ours),
+then the corpus rules: the database rows and the sample folders match one to one; no
+temporary files or folders of dead writers; samples with ``vi`` come with a vision_pca.npz
+of the right shape; ``manifest.json`` exists (the run finished) and its checksums match the
+sample manifests and the corpus files; the packed sets load (``packed.load_packed``) and
+hold exactly the corpus's samples (the teacher set 12 pairs each). RULES names them all.
 
-Ours: required files present and readable; wav stereo, 48 kHz, 16-bit; isotimes parse,
-increase, and the wav starts no later than the first frame; the _norm twins equal the
-normalised raw CSVs; features.npz (if present) has the documented keys and dims, finite
-values and exactly one row per right-camera CSV row; the manifest's address, label words
-and phonemes agree with the action and object name (words pronounceable, phonemes in the
-inventory); every file's sha256 matches the manifest and no file is unlisted.
-Corpus level: db rows and sample folders match one to one; no stale temporary folders;
-samples with `vi` have the corpus's vision_pca.npz.
-
-The video duration used by the wav rule is max(left rows, right rows) / FPS.
+A folder that is no corpus at all is bad input, not a failing corpus
+(``corpus.check_corpus_dir`` raises PlanError: exit 2, not 1).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
 
-import numpy as np
-
-from collect import emil_files as ef
-from collect.language import (
-    PHONEME_INDEX, VocabularyError, check_vocabulary, label_words, phonemes,
+from collect import atomic
+from collect.features_file import read_features
+from collect.language import TEACHER_VARIANTS_PER_SAMPLE
+from collect.layout import (
+    DB_FILE, FEATURES_FILE, VISION_PCA_FILE, EmilFormatError, db_path, list_sample_dirs, packed_path,
 )
-from collect.vision_features import FC6_DIM, VI_DIM, VISION_PCA_FILE, load_pca
-
-MIN_FRAMES = 100
-MAX_CAMERA_DIFF = 3
-MAX_WAV_EXTRA_S = 4.0
-CURRENT_RANGE = (-10.0, 1000.0)
-POSITION_RANGE_DEG = (-180.0, 180.0)
-MAX_ARM_STEP_DEG = 10.0
-NORM_TOLERANCE = 2e-6  # the _norm CSV is written with 8 decimals from the 6-decimal raw
-
-RULES: dict[str, str] = {
-    "missing_file": "a required file is missing",
-    "unreadable": "a file cannot be read or parsed",
-    "min_frames": f"at least {MIN_FRAMES} frames per camera",
-    "camera_csv_rows": "each camera's video frame count equals its CSV row count",
-    "camera_pair": f"the two cameras differ by at most {MAX_CAMERA_DIFF} frames",
-    "wav_length": f"the wav lasts at least as long as the video, at most {MAX_WAV_EXTRA_S:g} s longer",
-    "wav_format": f"the wav is stereo {ef.WAV_SAMPLE_RATE} Hz 16-bit PCM",
-    "current_range": f"every current within [{CURRENT_RANGE[0]:g}, {CURRENT_RANGE[1]:g}]",
-    "position_range": f"every position within [{POSITION_RANGE_DEG[0]:g}, {POSITION_RANGE_DEG[1]:g}] deg",
-    "arm_jump": f"arm positions change at most {MAX_ARM_STEP_DEG:g} deg between rows",
-    "isotime": "isotimes parse and increase; the wav starts no later than the first frame",
-    "norm_twin": "the _norm CSV equals the normalised raw CSV",
-    "features": "features.npz has the documented keys, dims and finite values",
-    "stream_alignment": "every stream has one row per right-camera CSV row",
-    "address": "the folder is <action>/<sample_number> of its manifest",
-    "label": "the label words are the action and object words, all pronounceable",
-    "phonemes": "the phonemes are the label's phonetic form, all in the inventory",
-    "checksum": "every file matches its manifest sha256; no file is unlisted",
-    "db": "db rows and sample folders match one to one",
-    "stale_tmp": "no temporary folders of dead writers",
-    "vision_pca": "samples with 'vi' come with the corpus's vision_pca.npz",
-}
-
-REQUIRED_FILES: tuple[str, ...] = (
-    ef.MANIFEST_FILE,
-    *(ef.synced_csv_name(c, norm) for c in ef.CAMERAS for norm in (False, True)),
-    *(ef.video_name(c, "full") for c in ef.CAMERAS),
-)
+from collect.sample_checks import RULES, Failure, _Collector, verify_sample  # noqa: F401 (RULES: re-exported)
+from collect.sample_db import read_samples
+from collect.sample_manifest import read_manifest
 
 
-@dataclass(frozen=True)
-class Failure:
-    sample: str   # "<action>/<sample_number>", or "" for corpus-level failures
-    rule: str     # a key of RULES
-    detail: str
-
-    def __str__(self) -> str:
-        return f"{self.sample or '<corpus>'}: {self.rule}: {self.detail}"
-
-
-class _Collector:
-    def __init__(self, sample: str):
-        self.sample = sample
-        self.failures: list[Failure] = []
-
-    def add(self, rule: str, detail: str) -> None:
-        assert rule in RULES, rule
-        self.failures.append(Failure(self.sample, rule, detail))
-
-    def attempt(self, what: str, fn: Callable):
-        """Run a reader; an error becomes an 'unreadable' failure and None."""
+def _check_db(out: _Collector, corpus: Path, dirs: list[Path]) -> None:
+    rows = out.attempt(DB_FILE, lambda: read_samples(corpus))
+    if not db_path(corpus).is_file():
+        out.add("missing_file", DB_FILE)
+        return
+    if rows is None:
+        return
+    by_key = {(r.action, r.sample_number): r for r in rows}
+    folders = {(d.parent.name, int(d.name)): d for d in dirs}
+    for key in sorted(set(folders) - set(by_key)):
+        out.add("db", f"sample folder {key[0]}/{key[1]} has no db row")
+    for key in sorted(set(by_key) - set(folders)):
+        out.add("db", f"db row {key[0]}/{key[1]} has no sample folder")
+    for key in sorted(set(by_key) & set(folders)):
         try:
-            return fn()
-        except (ef.EmilFormatError, ValueError, OSError, KeyError) as exc:
-            self.add("unreadable", f"{what}: {exc}")
-            return None
+            manifest = read_manifest(folders[key])
+        except EmilFormatError:
+            continue
+        if manifest.get("object_name") != by_key[key].object_name:
+            out.add("db", f"{key[0]}/{key[1]}: db object {by_key[key].object_name!r}, "
+                          f"manifest {manifest.get('object_name')!r}")
 
 
-def _first_bad(mask: np.ndarray) -> tuple[int, int]:
-    row, col = np.argwhere(mask)[0]
-    return int(row), int(col)
+def _check_pca(out: _Collector, corpus: Path) -> None:
+    from collect.vision_features import FC6_DIM, VI_DIM, load_pca
 
-
-def _check_values(out: _Collector, camera: str, data: ef.SyncedData) -> None:
-    cur_bad = (data.currents < CURRENT_RANGE[0]) | (data.currents > CURRENT_RANGE[1]) | \
-        ~np.isfinite(data.currents)
-    if cur_bad.any():
-        r, c = _first_bad(cur_bad)
-        out.add("current_range", f"{camera} row {r}: {ef.MOTORS[c]} current "
-                                 f"{data.currents[r, c]:g} ({int(cur_bad.sum())} values out of range)")
-    pos_bad = (data.positions < POSITION_RANGE_DEG[0]) | (data.positions > POSITION_RANGE_DEG[1]) | \
-        ~np.isfinite(data.positions)
-    if pos_bad.any():
-        r, c = _first_bad(pos_bad)
-        out.add("position_range", f"{camera} row {r}: {ef.MOTORS[c]} at "
-                                  f"{data.positions[r, c]:g} deg ({int(pos_bad.sum())} values out of range)")
-    arm = data.positions[:, :len(ef.ARM_MOTORS)]
-    if len(arm) > 1:
-        step = np.abs(np.diff(arm, axis=0))
-        jump = step > MAX_ARM_STEP_DEG
-        if jump.any():
-            r, c = _first_bad(jump)
-            out.add("arm_jump", f"{camera} rows {r}->{r + 1}: {ef.ARM_MOTORS[c]} moved "
-                                f"{step[r, c]:.3f} deg")
-
-
-def _check_isotimes(out: _Collector, camera: str, data: ef.SyncedData) -> list | None:
-    try:
-        stamps = [ef.parse_isotime(s) for s in data.isotime]
-    except ef.EmilFormatError as exc:
-        out.add("isotime", f"{camera}: {exc}")
-        return None
-    for i in range(1, len(stamps)):
-        if stamps[i] <= stamps[i - 1]:
-            out.add("isotime", f"{camera} row {i}: {data.isotime[i]} not after {data.isotime[i - 1]}")
-            return None
-    return stamps
-
-
-def _check_norm(out: _Collector, camera: str, raw: ef.SyncedData, norm: ef.SyncedData) -> None:
-    if norm.n_rows != raw.n_rows:
-        out.add("norm_twin", f"{camera}: {norm.n_rows} rows in the _norm CSV, {raw.n_rows} in the raw")
+    pca_path = corpus / VISION_PCA_FILE
+    if not pca_path.is_file():
+        out.add("vision_pca", f"samples store 'vi' but {VISION_PCA_FILE} is missing")
         return
-    want = raw.normalised()
-    for name, got, exp in (("positions", norm.positions, want.positions),
-                           ("currents", norm.currents, want.currents)):
-        diff = np.abs(got - exp)
-        if raw.n_rows and (diff > NORM_TOLERANCE).any():
-            r, c = _first_bad(diff > NORM_TOLERANCE)
-            out.add("norm_twin", f"{camera} row {r}: normalised {ef.MOTORS[c]} {name[:-1]} is "
-                                 f"{got[r, c]:.8f}, expected {exp[r, c]:.8f}")
-    same_meta = (norm.isotime == raw.isotime and norm.touch_isotime == raw.touch_isotime
-                 and np.array_equal(norm.touch_count, raw.touch_count)
-                 and np.allclose(norm.touch_xyz, raw.touch_xyz, atol=1e-6))
-    if not same_meta:
-        out.add("norm_twin", f"{camera}: isotime/touch columns differ from the raw CSV")
+    stored = out.attempt(VISION_PCA_FILE, lambda: load_pca(pca_path))
+    if stored is not None and stored.pca.components.shape != (VI_DIM, FC6_DIM):
+        out.add("vision_pca", f"components have shape {stored.pca.components.shape}, "
+                              f"expected {(VI_DIM, FC6_DIM)}")
 
 
-def _check_label(out: _Collector, manifest: dict, vocabulary: set[str] | None) -> None:
-    try:
-        expected = label_words(manifest["action"], manifest["object_name"])
-    except (KeyError, ValueError) as exc:
-        out.add("label", f"cannot derive the label: {exc}")
-        return
-    words = manifest.get("words")
-    if words != expected:
-        out.add("label", f"words {words!r}, expected {expected!r}")
-        return
-    if manifest.get("label") != " ".join(words):
-        out.add("label", f"label text {manifest.get('label')!r} does not match words {words!r}")
-    try:
-        check_vocabulary(words)
-    except VocabularyError as exc:
-        out.add("label", str(exc))
-        return
-    if vocabulary is not None and not set(words) <= vocabulary:
-        out.add("label", f"words not in the vocabulary: {sorted(set(words) - vocabulary)}")
-    got = manifest.get("phonemes")
-    if not isinstance(got, list):
-        out.add("phonemes", f"manifest phonemes must be a list of symbols, got {got!r}")
-        return
-    bad = sorted({str(p) for p in got if p not in PHONEME_INDEX})
-    if bad:
-        out.add("phonemes", f"symbols not in the 44-symbol inventory: {bad}")
-    elif got != phonemes(words):
-        out.add("phonemes", f"phonemes {' '.join(got)!r}, expected {' '.join(phonemes(words))!r}")
+def _check_corpus_manifest(out: _Collector, corpus: Path, manifest: dict | None) -> None:
+    from collect.corpus_manifest import corpus_checksums
 
-
-def _check_checksums(out: _Collector, path: Path, manifest: dict) -> None:
+    if manifest is None:
+        out.add("corpus_manifest", "manifest.json is missing: the run did not finish (run the same command again)")
+        return
+    actual = corpus_checksums(corpus)
     listed = manifest.get("files", {})
-    actual = ef.file_checksums(path)
-    for rel, digest in sorted(listed.items()):
+    for rel in sorted(set(listed) | set(actual)):
         if rel not in actual:
-            out.add("checksum", f"{rel} is listed in the manifest but missing")
-        elif actual[rel] != digest:
-            out.add("checksum", f"{rel}: sha256 {actual[rel][:12]}... != manifest {str(digest)[:12]}...")
-    for rel in sorted(set(actual) - set(listed)):
-        out.add("checksum", f"{rel} is not listed in the manifest")
+            out.add("corpus_manifest", f"{rel} is listed but missing")
+        elif rel not in listed:
+            out.add("corpus_manifest", f"{rel} is not listed")
+        elif listed[rel] != actual[rel]:
+            out.add("corpus_manifest", f"{rel}: checksum differs from manifest.json")
+    if manifest.get("missing_samples"):
+        out.add("corpus_manifest", "planned samples failed and are missing: " + ", ".join(manifest["missing_samples"]))
 
 
-def _check_features(out: _Collector, path: Path, n_rows: int | None) -> bool:
-    """Returns whether the sample stores `vi`."""
-    arrays = out.attempt(ef.FEATURES_FILE, lambda: ef.read_features(path))
-    if arrays is None:
-        return False
-    try:
-        t = ef.check_features(arrays)
-    except ValueError as exc:
-        out.add("features", str(exc))
-        return "vi" in arrays
-    if n_rows is not None and t != n_rows:
-        out.add("stream_alignment", f"features have {t} rows, the right camera CSV {n_rows}")
-    return "vi" in arrays
+def _check_packed(out: _Collector, corpus: Path, ids: list[str], teacher_pairs: int | None) -> None:
+    from collect.packed import CorpusError, load_packed
 
-
-def _sample_name(path: Path) -> str:
-    return f"{path.parent.name}/{path.name}"
-
-
-def verify_sample(path: Path | str, decode_videos: bool = True,
-                  vocabulary: Iterable[str] | None = None) -> list[Failure]:
-    """All rule failures of one sample folder ([] when it is sound). With `decode_videos`
-    the video frames are counted by decoding; otherwise the container's count is used.
-    With `vocabulary`, label words must also belong to it."""
-    path = Path(path)
-    out = _Collector(_sample_name(path))
-    vocab = set(vocabulary) if vocabulary is not None else None
-    if not path.is_dir():
-        out.add("missing_file", f"{path} is not a folder")
-        return out.failures
-    for name in REQUIRED_FILES:
-        if not (path / name).is_file():
-            out.add("missing_file", name)
-    wavs = sorted(path.glob("*.wav"))
-    if len(wavs) != 1:
-        out.add("missing_file", f"expected exactly one <isotime>.wav, found {len(wavs)}")
-
-    manifest = out.attempt(ef.MANIFEST_FILE, lambda: ef.read_manifest(path)) \
-        if (path / ef.MANIFEST_FILE).is_file() else None
-    if manifest is not None:
-        want = f"{manifest.get('action')}/{manifest.get('sample_number')}"
-        if want != out.sample:
-            out.add("address", f"folder {out.sample} holds manifest of {want}")
-        _check_label(out, manifest, vocab)
-        _check_checksums(out, path, manifest)
-
-    cams: dict[str, ef.SyncedData] = {}
-    first_stamp = None
-    for cam in ef.CAMERAS:
-        raw_path = path / ef.synced_csv_name(cam)
-        if not raw_path.is_file():
+    for teacher in (False, True):
+        if teacher and teacher_pairs is None:
             continue
-        raw = out.attempt(raw_path.name, lambda: ef.read_synced_csv(raw_path))
-        if raw is None:
+        name = packed_path(corpus, teacher).relative_to(corpus).as_posix()
+        try:
+            packed = load_packed(corpus, teacher=teacher)
+        except CorpusError as exc:
+            out.add("packed", str(exc))
             continue
-        cams[cam] = raw
-        if raw.n_rows < MIN_FRAMES:
-            out.add("min_frames", f"{cam} camera has {raw.n_rows} CSV rows, at least {MIN_FRAMES} needed")
-        _check_values(out, cam, raw)
-        stamps = _check_isotimes(out, cam, raw)
-        if cam == "right" and stamps:
-            first_stamp = stamps[0]
-        norm_path = path / ef.synced_csv_name(cam, norm=True)
-        if norm_path.is_file():
-            norm = out.attempt(norm_path.name, lambda: ef.read_synced_csv(norm_path))
-            if norm is not None:
-                _check_norm(out, cam, raw, norm)
-        video = path / ef.video_name(cam, "full")
-        views = [video] + [p for p in [path / ef.video_name(cam, "table")] if p.is_file()]
-        for v in views:
-            if not v.is_file():
-                continue
-            n = out.attempt(v.name, lambda: _video_frames(v, decode_videos))
-            if n is not None and n != raw.n_rows:
-                out.add("camera_csv_rows", f"{v.name} has {n} frames, its CSV {raw.n_rows} rows")
-    if len(cams) == 2 and abs(cams["left"].n_rows - cams["right"].n_rows) > MAX_CAMERA_DIFF:
-        out.add("camera_pair", f"left {cams['left'].n_rows} vs right {cams['right'].n_rows} frames")
-
-    if len(wavs) == 1:
-        _check_wav(out, wavs[0], cams, first_stamp)
-
-    if (path / ef.FEATURES_FILE).is_file():
-        right = cams.get("right")
-        _check_features(out, path, right.n_rows if right is not None else None)
-    return out.failures
+        per = teacher_pairs if teacher else 1
+        got = sorted(str(s) for s in packed.sample_id)
+        want = sorted(i for i in ids for _ in range(per))
+        if got != want:
+            missing = sorted(set(want) - set(got))[:3]
+            extra = sorted(set(got) - set(want))[:3]
+            out.add("packed", f"{name}: {len(got)} pairs, expected {len(want)} (missing {missing}, "
+                              f"unexpected {extra})")
 
 
-def _video_frames(video: Path, decode: bool) -> int:
-    if decode:
-        return ef.count_video_frames(video)
-    import cv2
+def verify_corpus(corpus: Path | str, decode_videos: bool = True) -> tuple[list[Failure], int]:
+    """All failures of a corpus (every sample's, then the corpus rules) and its number of
+    samples. PlanError for a folder that is no corpus (``corpus.check_corpus_dir``)."""
+    from collect.corpus import check_corpus_dir, read_settings
+    from collect.corpus_manifest import read_corpus_manifest
 
-    cap = ef._open_capture(video)
-    try:
-        return int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-    finally:
-        cap.release()
-
-
-def _check_wav(out: _Collector, wav: Path, cams: dict, first_stamp) -> None:
-    info = out.attempt(wav.name, lambda: ef.wav_info(wav))
-    if info is None:
-        return
-    if (info.channels, info.sample_rate, info.subtype) != (ef.WAV_CHANNELS, ef.WAV_SAMPLE_RATE, "PCM_16"):
-        out.add("wav_format", f"{wav.name}: {info.channels} channels, {info.sample_rate} Hz, {info.subtype}")
-    if cams:
-        video_s = max(c.n_rows for c in cams.values()) / ef.FPS
-        if info.duration_s < video_s:
-            out.add("wav_length", f"wav lasts {info.duration_s:.3f} s, the video {video_s:.3f} s")
-        elif info.duration_s > video_s + MAX_WAV_EXTRA_S:
-            out.add("wav_length", f"wav lasts {info.duration_s:.3f} s, more than "
-                                  f"{MAX_WAV_EXTRA_S:g} s beyond the video's {video_s:.3f} s")
-    try:
-        start = ef.parse_isotime(wav.stem)
-    except ef.EmilFormatError as exc:
-        out.add("isotime", f"wav name: {exc}")
-        return
-    if first_stamp is not None and start > first_stamp:
-        out.add("isotime", f"wav starts at {wav.stem}, after the first frame {first_stamp.isoformat()}")
-
-
-def verify_corpus(corpus: Path | str, decode_videos: bool = True,
-                  vocabulary: Iterable[str] | None = None) -> list[Failure]:
-    """All failures of every sample folder plus the corpus-level rules."""
-    corpus = Path(corpus)
-    if not corpus.is_dir():
-        return [Failure("", "missing_file", f"corpus folder {corpus} does not exist")]
+    corpus = check_corpus_dir(corpus)
+    manifest = read_corpus_manifest(corpus)
+    vocabulary = manifest.get("vocabulary") if manifest else None
+    dirs = list_sample_dirs(corpus)
     failures: list[Failure] = []
-    dirs = ef.list_sample_dirs(corpus)
-    has_vi = []
+    has_vi = False
     for d in dirs:
         failures.extend(verify_sample(d, decode_videos, vocabulary))
-        if (d / ef.FEATURES_FILE).is_file():
+        if (d / FEATURES_FILE).is_file():
             try:
-                has_vi.append("vi" in ef.read_features(d))
-            except ef.EmilFormatError:
+                has_vi = has_vi or "vi" in read_features(d)
+            except EmilFormatError:
                 pass  # already reported by verify_sample
-    corpus_out = _Collector("")
-    rows = corpus_out.attempt(ef.DB_FILE, lambda: ef.read_samples(corpus))
-    if not ef.db_path(corpus).is_file():
-        corpus_out.add("missing_file", ef.DB_FILE)
-    elif rows is not None:
-        by_key = {(r.action, r.sample_number): r for r in rows}
-        folders = {(d.parent.name, int(d.name)): d for d in dirs}
-        for key in sorted(set(folders) - set(by_key)):
-            corpus_out.add("db", f"sample folder {key[0]}/{key[1]} has no db row")
-        for key in sorted(set(by_key) - set(folders)):
-            corpus_out.add("db", f"db row {key[0]}/{key[1]} has no sample folder")
-        for key in sorted(set(by_key) & set(folders)):
-            try:
-                manifest = ef.read_manifest(folders[key])
-            except ef.EmilFormatError:
-                continue
-            if manifest.get("object_name") != by_key[key].object_name:
-                corpus_out.add("db", f"{key[0]}/{key[1]}: db object {by_key[key].object_name!r}, "
-                                     f"manifest {manifest.get('object_name')!r}")
-    for tmp in ef.stale_tmp_dirs(corpus):
-        corpus_out.add("stale_tmp", str(tmp.relative_to(corpus)))
-    if any(has_vi):
-        pca_path = corpus / VISION_PCA_FILE
-        if not pca_path.is_file():
-            corpus_out.add("vision_pca", f"samples store 'vi' but {VISION_PCA_FILE} is missing")
-        else:
-            stored = corpus_out.attempt(VISION_PCA_FILE, lambda: load_pca(pca_path))
-            if stored is not None and stored.pca.components.shape != (VI_DIM, FC6_DIM):
-                corpus_out.add("vision_pca", f"components have shape "
-                                             f"{stored.pca.components.shape}, expected {(VI_DIM, FC6_DIM)}")
-    return failures + corpus_out.failures
+    out = _Collector("")
+    _check_db(out, corpus, dirs)
+    for tmp in atomic.stale_temps(corpus):
+        out.add("stale_tmp", str(tmp.relative_to(corpus)))
+    if has_vi:
+        _check_pca(out, corpus)
+    _check_corpus_manifest(out, corpus, manifest)
+    if manifest is not None and dirs:
+        settings = read_settings(corpus) or manifest.get("settings", {})
+        teacher_pairs = TEACHER_VARIANTS_PER_SAMPLE if settings.get("teacher_data", True) else None
+        _check_packed(out, corpus, [f"{d.parent.name}/{d.name}" for d in dirs], teacher_pairs)
+    return failures + out.failures, len(dirs)

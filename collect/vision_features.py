@@ -38,7 +38,9 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from collect.emil_files import EmilFormatError, sha256_file, write_npz
+from collect.features_file import write_npz
+from collect.layout import VISION_PCA_FILE, EmilFormatError  # noqa: F401 (VISION_PCA_FILE: re-exported)
+from collect.sample_manifest import sha256_file
 
 FC6_DIM = 4096
 VI_DIM = 19
@@ -46,7 +48,6 @@ DEFAULT_INPUT_SIZE = 64  # the corpus default (collect.corpus.DEFAULT_VGG_SIZE)
 DEFAULT_BATCH = 32
 PRECISIONS = ("fp32", "bf16")
 MIN_INPUT_SIZE = 32
-VISION_PCA_FILE = "vision_pca.npz"
 _DENSE_EIGH_MAX_DIM = 512
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
@@ -193,33 +194,64 @@ def download_imagenet_weights(url: str | None = None) -> Path:
     return dest
 
 
+def resolve_weights(weights: str) -> str:
+    """'auto' -> 'imagenet' when cached, else 'random'; the others unchanged."""
+    if weights != "auto":
+        return weights
+    return "imagenet" if imagenet_cache_path().is_file() else "random"
+
+
+def weights_description(weights: str, seed: int = 0) -> str:
+    """The manifests' description of resolved weights: 'imagenet:IMAGENET1K_V1',
+    'file:<path>:sha256=<16 hex>' or 'random:seed=<n>'."""
+    if weights == "random":
+        return f"random:seed={seed}"
+    if weights == "imagenet":
+        return "imagenet:IMAGENET1K_V1"
+    return f"file:{Path(weights)}:sha256={sha256_file(weights)[:16]}"
+
+
+def check_weights(weights: str) -> None:
+    """Refuse weights that cannot be used, before any work: 'auto' and 'random' always
+    work, 'imagenet' is downloaded into the torch hub cache when missing, a file must load
+    as a VGG16 state dict. VisionWeightsError (one line) otherwise."""
+    if weights in ("auto", "random"):
+        return
+    if weights == "imagenet":
+        download_imagenet_weights()
+        return
+    if not Path(weights).is_file():
+        raise VisionWeightsError("no such file; allowed are auto, imagenet, random or an existing "
+                                 "VGG16 state-dict file")
+    try:
+        _load_file(Path(weights), f"weights file {weights}")
+    except VisionWeightsError as exc:
+        raise VisionWeightsError(str(exc).splitlines()[0]) from None
+
+
 def load_fc6_model(weights: str = "auto", seed: int = 0, precision: str = "fp32"):
-    """The fc6 model (in ``precision``) and a description of its weights for the manifest:
-    'imagenet:IMAGENET1K_V1', 'file:<path>:sha256=<16 hex>' or 'random:seed=<n>'."""
+    """The fc6 model (in ``precision``) and its `weights_description` for the manifest."""
     if precision not in PRECISIONS:
         raise VisionWeightsError(f"VGG16 precision {precision!r}: allowed are {', '.join(PRECISIONS)}")
-    if weights == "random":
-        model, desc = build_fc6_model(seed), f"random:seed={seed}"
-    elif weights in ("imagenet", "auto"):
+    resolved = resolve_weights(weights)
+    if weights == "auto" and resolved == "random":
         cache = imagenet_cache_path()
-        if weights == "imagenet" and not cache.is_file():
-            cache = download_imagenet_weights()
-        if cache.is_file():
-            model, desc = _load_file(cache, "imagenet weights"), "imagenet:IMAGENET1K_V1"
-        else:
-            warnings.warn(f"ImageNet VGG16 weights not cached at {cache}; using random weights "
-                          f"(seed {seed}); to use the real ones, run with --vgg-weights imagenet "
-                          f"where the network allows, or put torchvision's {cache.name} there",
-                          stacklevel=2)
-            model, desc = build_fc6_model(seed), f"random:seed={seed}"
+        warnings.warn(f"ImageNet VGG16 weights not cached at {cache}; using random weights "
+                      f"(seed {seed}); to use the real ones, run with --vgg-weights imagenet "
+                      f"where the network allows, or put torchvision's {cache.name} there",
+                      stacklevel=2)
+    if resolved == "random":
+        model = build_fc6_model(seed)
+    elif resolved == "imagenet":
+        cache = imagenet_cache_path()
+        model = _load_file(cache if cache.is_file() else download_imagenet_weights(), "imagenet weights")
     else:
-        path = Path(weights)
+        path = Path(resolved)
         if not path.is_file():
             raise VisionWeightsError(f"bad VGG16 weights {weights!r}: allowed are 'imagenet', "
                                      f"'random', 'auto' or an existing state-dict file")
         model = _load_file(path, f"weights file {path}")
-        desc = f"file:{path}:sha256={sha256_file(path)[:16]}"
-    return with_precision(model, precision), desc
+    return with_precision(model, precision), weights_description(resolved, seed)
 
 
 def cpu_supports_bf16() -> bool:

@@ -25,8 +25,9 @@ from typing import Iterator
 
 import numpy as np
 
-from collect import emil_files as ef
-from collect.sample_writer import BOXES_FILE, read_boxes
+from collect import layout, video_file
+from collect.boxes_file import read_boxes
+from collect.layout import BOXES_FILE
 
 VIEWS: tuple[str, ...] = ("full", "table", "object")
 OBJECT_MARGIN = 1.6
@@ -100,19 +101,19 @@ def view_batches(sample_dir: Path | str, view: str, size: int,
     if view not in VIEWS:
         raise ValueError(f"vision view {view!r}: allowed are {', '.join(VIEWS)}")
     sample_dir = Path(sample_dir)
-    video = sample_dir / ef.video_name("right", "table" if view == "table" else "full")
+    video = sample_dir / layout.video_name("right", "table" if view == "table" else "full")
     if view != "object":
-        for batch in ef.iter_video_batches(video, batch_size):
+        for batch in video_file.iter_video_batches(video, batch_size):
             yield _resized(batch, size)
         return
     boxes, visible = visible_boxes(sample_dir)
     squares = None
     start = 0
-    for batch in ef.iter_video_batches(video, batch_size):
+    for batch in video_file.iter_video_batches(video, batch_size):
         if squares is None:
             squares = object_squares(boxes, visible, batch.shape[2], batch.shape[1])
         if start + len(batch) > len(squares):
-            raise ef.EmilFormatError(f"{sample_dir}: {BOXES_FILE} has {len(squares)} rows, the "
+            raise layout.EmilFormatError(f"{sample_dir}: {BOXES_FILE} has {len(squares)} rows, the "
                                      f"video more frames")
         crops = [f[y:y + s, x:x + s] for f, (x, y, s) in zip(batch, squares[start:start + len(batch)])]
         start += len(batch)
@@ -127,5 +128,5 @@ def sample_fc6(model, sample_dir: Path | str, settings: VisionSettings,
     parts = [fc6_features(model, b, settings.size, batch_size)
              for b in view_batches(sample_dir, settings.view, settings.size, batch_size)]
     if not parts:
-        raise ef.EmilFormatError(f"{sample_dir}: the right-eye video has no frames")
+        raise layout.EmilFormatError(f"{sample_dir}: the right-eye video has no frames")
     return np.concatenate(parts).astype(np.float16)

@@ -10,7 +10,8 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from collect.packed import CorpusError, make_synthetic_corpus
+from collect.packed import CorpusError
+from collect.synthetic_corpus import SYNTH_DEFAULTS, make_synthetic_corpus
 from model.config import DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
@@ -76,8 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
         table.add_argument("--teacher", action="store_true", help="add the teacher-data rows/columns")
         table.add_argument("--out", default=None, help=f"output directory (default runs/{name})")
         table.add_argument("--jobs", type=int, default=1,
-                           help="cells trained at once, each in its own process with --threads "
-                           "threads (default: the cores shared out); default 1")
+                           help="cells trained at once, >= 1, each in its own process with --threads "
+                           "threads (default: the cores shared out) (default %(default)s)")
         if name == "table1":
             table.add_argument("--glove", default=None, help="GloVe file: adds the word columns")
 
@@ -88,16 +89,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     figures = sub.add_parser("figures", help="figures of a finished run")
     figures.add_argument("run_dir")
-    figures.add_argument("--split", type=int, default=0)
+    figures.add_argument("--split", type=int, default=0, help="split to draw, >= 0 (default %(default)s)")
     figures.add_argument("--sample", type=int, default=None, help="row of the sample figure")
     figures.add_argument("--out", default=None, help="output folder (default RUNDIR/figures)")
 
     synth = sub.add_parser("synth", help="write a synthetic corpus in the packed format")
-    synth.add_argument("--out", required=True)
-    synth.add_argument("--samples", type=int, default=240)
-    synth.add_argument("--seed", type=int, default=0)
-    synth.add_argument("--max-len", type=int, default=740)
-    synth.add_argument("--teacher-variants", type=int, default=2)
+    synth.add_argument("--out", required=True, help="corpus folder (new, or one to overwrite the packed sets of)")
+    synth.add_argument("--samples", type=int, default=SYNTH_DEFAULTS["n_samples"],
+                       help="interactions, >= 1 (default %(default)s)")
+    synth.add_argument("--seed", type=int, default=SYNTH_DEFAULTS["seed"], help="default %(default)s")
+    synth.add_argument("--max-len", type=int, default=SYNTH_DEFAULTS["max_len"],
+                       help="longest perception in steps, >= 2 (default %(default)s)")
+    synth.add_argument("--teacher-variants", type=int, default=SYNTH_DEFAULTS["teacher_variants"],
+                       help="teacher copies per sample, >= 0 (0: no teacher set) (default %(default)s)")
     return parser
 
 
@@ -154,10 +158,8 @@ def _table_config(args: argparse.Namespace) -> TrainConfig:
                         decoder_start=args.decoder_start or TRAIN_DEFAULTS["decoder_start"])
     return TrainConfig(corpus=str(Path(args.corpus).resolve()), model=model,
                        glove=None if glove is None else str(Path(glove).resolve()),
-                       splits=args.splits or TRAIN_DEFAULTS["splits"],
-                       seed=TRAIN_DEFAULTS["seed"] if args.seed is None else args.seed,
-                       epochs=args.epochs or TRAIN_DEFAULTS["epochs"],
-                       patience=args.patience or TRAIN_DEFAULTS["patience"])
+                       splits=_value(args, "splits", None), seed=_value(args, "seed", None),
+                       epochs=_value(args, "epochs", None), patience=_value(args, "patience", None))
 
 
 def _check_corpus(config: TrainConfig, modalities: tuple[str, ...], teacher: bool) -> None:
@@ -173,6 +175,12 @@ def _check_corpus(config: TrainConfig, modalities: tuple[str, ...], teacher: boo
 
 def run(args: argparse.Namespace) -> int:
     if args.command == "synth":
+        for flag, value, least in (("--samples", args.samples, 1), ("--max-len", args.max_len, 2),
+                                   ("--teacher-variants", args.teacher_variants, 0)):
+            if value < least:
+                raise ModelError(f"{flag} must be at least {least}, got {value}")
+        if Path(args.out).exists() and not Path(args.out).is_dir():
+            raise ModelError(f"--out {args.out}: exists and is not a folder")
         path = make_synthetic_corpus(args.out, args.samples, args.seed, max_len=args.max_len,
                                      teacher_variants=args.teacher_variants)
         print(f"wrote synthetic corpus {path} ({args.samples} samples, seed {args.seed})")
@@ -182,10 +190,12 @@ def run(args: argparse.Namespace) -> int:
     if args.command == "figures":
         from model.figures import make_figures
 
+        if args.split < 0:
+            raise ModelError(f"--split must be at least 0, got {args.split}")
         for path in make_figures(args.run_dir, args.split, args.sample, args.out):
             print(path)
         return 0
-    if getattr(args, "threads", None):
+    if getattr(args, "threads", None) is not None:
         import torch
 
         if args.threads < 1:
@@ -208,6 +218,8 @@ def run(args: argparse.Namespace) -> int:
     from model.experiments import run_table1, run_table2
 
     base = _table_config(args)
+    if args.jobs < 1:
+        raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
     out = Path(args.out) if args.out else Path("runs") / args.command
     if args.command == "table1":
         _check_corpus(base, base.model.modalities, args.teacher)

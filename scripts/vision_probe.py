@@ -21,7 +21,7 @@ import warnings
 import numpy as np
 import torch
 
-from collect import emil_files as ef
+from collect import layout, sample_manifest
 from collect.vision_features import fc6_features, fit_pca, load_fc6_model
 from collect.vision_views import view_batches
 
@@ -35,7 +35,7 @@ class Labels:
 
 
 def sample_labels(dirs) -> Labels:
-    ms = [ef.read_manifest(d) for d in dirs]
+    ms = [sample_manifest.read_manifest(d) for d in dirs]
     col = lambda f: np.array([f(m) for m in ms])  # noqa: E731
     return Labels(col(lambda m: m["action"]), col(lambda m: m["object_name"]),
                   col(lambda m: m["object"].get("color_word") or "none"),
@@ -71,7 +71,7 @@ def main() -> None:
     ap.add_argument("--precision-check", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    dirs = ef.list_sample_dirs(args.corpus)
+    dirs = layout.list_sample_dirs(args.corpus)
     labels = sample_labels(dirs)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -39,7 +39,10 @@ def test_seeds_depend_on_the_corpus_seed_and_the_address():
 
 
 def run_cli(capsys, *args):
-    code = main(["run", *args])
+    try:
+        code = main(["run", *args])
+    except SystemExit as exc:  # argparse's own errors: an unknown flag, a bad choice or number
+        code = exc.code
     err = capsys.readouterr().err.strip()
     return code, err
 
@@ -56,6 +59,11 @@ def run_cli(capsys, *args):
     (["--vgg-size", "16"], "--vgg-size 16"),
     (["--renderer", "vulkan"], "--renderer 'vulkan'"),
     (["--vgg-weights", "MALFORMED"], "cannot load"),
+    (["--vgg-view", "side"], "invalid choice: 'side'"),
+    (["--vgg-precision", "fp16"], "invalid choice: 'fp16'"),
+    (["--packed-sm", "sm_smooth4"], "--packed-sm 'sm_smooth4'"),
+    (["--preset", "huge"], "invalid choice: 'huge'"),
+    (["--trials", "two"], "invalid int value: 'two'"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, message):
     if "MALFORMED" in args:  # a file that exists but is no state dict: refused before any work
@@ -98,6 +106,29 @@ def test_unknown_option_exits_2(capsys):
         main(["run", "--out", "x", "--colour", "red"])
     assert exc.value.code == 2
     assert capsys.readouterr().err.startswith("error: ")
+
+
+@pytest.mark.parametrize("command", ["verify", "info", "features"])
+def test_a_folder_that_is_no_corpus_is_bad_input_for_every_reader(tmp_path, cli_error, command):
+    assert "does not exist" in cli_error([command, str(tmp_path / "none")])
+    assert "is empty" in cli_error([command, str(tmp_path)])
+    (tmp_path / "notes.txt").write_text("x")
+    assert "holds no corpus" in cli_error([command, str(tmp_path)])
+    assert "is not a folder" in cli_error([command, str(tmp_path / "notes.txt")])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]  # nothing written
+
+
+def test_cli_defaults_are_the_plans(tmp_path):
+    from collect.cli import build_parser
+    from collect.corpus import CorpusPlan, make_plan
+
+    args = build_parser().parse_args(["run", "--out", str(tmp_path / "c")])
+    for name in ("seed", "renderer", "vgg_weights", "vgg_view", "vgg_precision", "packed_sm", "features"):
+        assert getattr(args, name) == getattr(CorpusPlan, name), name
+    plan = make_plan(tmp_path / "c", workers=1)
+    assert (plan.trials, plan.width, plan.height, plan.vgg_size) == \
+        (CorpusPlan.trials, CorpusPlan.width, CorpusPlan.height, CorpusPlan.vgg_size)
+    assert CorpusPlan.vgg_precision == "auto" and plan.vgg_precision in ("fp32", "bf16")
 
 
 def test_verify_and_info_of_a_missing_corpus_exit_2(tmp_path, capsys):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from collect import emil_files as ef
+from collect import layout
 from test_collect_run import assert_same_corpus
 
 ARGS = ["--objects", "big_yellow die,blue_plush ball", "--actions", "push,pull", "--trials", "1",
@@ -31,11 +31,11 @@ def test_killed_run_resumes_to_the_same_corpus(tmp_path):
     proc = subprocess.Popen(command(killed, 2), start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 300
-    while not ef.list_sample_dirs(killed) and time.monotonic() < deadline and proc.poll() is None:
+    while not layout.list_sample_dirs(killed) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
     assert proc.poll() is None, "the run ended before it could be killed"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert 1 <= len(ef.list_sample_dirs(killed)) < 4 and not (killed / "manifest.json").exists()
+    assert 1 <= len(layout.list_sample_dirs(killed)) < 4 and not (killed / "manifest.json").exists()
     subprocess.run(command(killed, 1), check=True, capture_output=True)
     assert_same_corpus(reference, killed)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from collect import emil_files as ef
+from collect import features_file, layout, sample_db, synced_csv, video_file
 from collect.cli import main
 
 TINY = ["--objects", "big_yellow die", "--actions", "push,pull", "--trials", "1", "--resolution", "64x48",
@@ -54,9 +54,9 @@ def one_worker(tmp_path_factory) -> Path:
 
 def test_corpus_layout(one_worker):
     c = one_worker
-    dirs = ef.list_sample_dirs(c)
+    dirs = layout.list_sample_dirs(c)
     assert [f"{d.parent.name}/{d.name}" for d in dirs] == ["pull/21", "push/20"]
-    rows = ef.read_samples(c)
+    rows = sample_db.read_samples(c)
     assert [(r.action, r.sample_number, r.object_name) for r in rows] == [
         ("push", 20, "big_yellow die"), ("pull", 21, "big_yellow die")]
     for d in dirs:
@@ -67,11 +67,11 @@ def test_corpus_layout(one_worker):
         meta = json.loads((d / "meta.json").read_text())
         assert meta["label"] == f"{d.parent.name} big yellow die"
         assert meta["object"]["category"] == "die" and meta["resolution"] == [64, 48]
-        feats = ef.read_features(d)
-        rows_right = ef.read_synced_csv(d / ef.synced_csv_name("right")).n_rows
+        feats = features_file.read_features(d)
+        rows_right = synced_csv.read_synced_csv(d / layout.synced_csv_name("right")).n_rows
         assert {k: v.shape[0] for k, v in feats.items()} == {k: rows_right for k in feats}
         assert feats["vi"].shape[1] == 19 and feats["mfcc"].shape[1] == 13
-        assert ef.count_video_frames(d / ef.video_name("right")) == rows_right
+        assert video_file.count_video_frames(d / layout.video_name("right")) == rows_right
     manifest = json.loads((c / "manifest.json").read_text())
     assert manifest["vision_weights"] == "random:seed=0" and manifest["n_samples"] == 2
     assert "big" in manifest["vocabulary"] and len(manifest["phoneme_inventory"]) == 44
@@ -107,13 +107,14 @@ def test_resume_after_a_crash_finishes_the_same_corpus(one_worker, tmp_path):
     shutil.copytree(one_worker, out)
     shutil.rmtree(out / "pull" / "21")
     next((out / ".collect" / "fc6").glob("*/pull-21.npy")).unlink()
-    dead = out / "pull" / ".tmp-21-999999"  # pid 999999: not running
+    dead = out / "pull" / ".tmp-999999-21"  # pid 999999: not running
     dead.mkdir()
     (dead / "left_cam_synced_data.csv").write_text("partial")
     (out / "packed" / "teacher.npz").unlink()
     (out / "manifest.json").unlink()
-    (out / ef.DB_FILE).unlink()
-    (out / ".tmp-123-manifest.json").write_text("partial")
+    (out / layout.DB_FILE).unlink()
+    (out / ".tmp-999999-manifest.json").write_text("partial")
+    (out / "packed" / ".tmp-999999-original.npz").write_text("partial")
     assert run(out, "--workers", "1") == 0
     assert_same_corpus(one_worker, out)
 
@@ -133,10 +134,10 @@ def test_features_added_later_give_the_corpus_recorded_with_them(one_worker, tmp
 def test_features_with_other_settings_change_vi_and_are_recorded(one_worker, tmp_path):
     out = tmp_path / "corpus"
     shutil.copytree(one_worker, out)
-    before = ef.read_features(out / "push" / "20")["vi"]
+    before = features_file.read_features(out / "push" / "20")["vi"]
     assert main(["features", str(out), "--vgg-weights", "random", "--vgg-size", "32", "--vgg-view", "full",
                  "--vgg-precision", "fp32", "--workers", "1", "--quiet"]) == 0
-    after = ef.read_features(out / "push" / "20")["vi"]
+    after = features_file.read_features(out / "push" / "20")["vi"]
     assert after.shape == before.shape and not np.allclose(after, before)
     manifest = json.loads((out / "manifest.json").read_text())
     assert (manifest["vision_view"], manifest["vision_precision"]) == ("full", "fp32")
@@ -159,9 +160,9 @@ def test_verify_reports_corruption(one_worker, tmp_path, capsys):
     # known sim behaviour (reported to the lead): only these rules may fire on a fresh corpus
     fired = {line.split(": ")[1] for line in clean.splitlines() if ": " in line and not line.startswith("ok")}
     assert fired <= {"current_range", "arm_jump"}
-    csv_path = out / "push" / "20" / ef.synced_csv_name("left")
+    csv_path = out / "push" / "20" / layout.synced_csv_name("left")
     csv_path.write_text(csv_path.read_text().replace("\n", "\n", 1)[:-200])
-    (out / "pull" / "21" / ef.video_name("left", "table")).unlink()
+    (out / "pull" / "21" / layout.video_name("left", "table")).unlink()
     assert main(["verify", str(out)]) == 1
     text = capsys.readouterr().out
     assert "push/20: checksum: left_cam_synced_data.csv" in text

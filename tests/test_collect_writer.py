@@ -3,44 +3,15 @@ PNG frames, boxes, features aligned, the sample passes verify; and the run summa
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
-from types import SimpleNamespace
 
-import numpy as np
 
-from collect import emil_files as ef
+from collect import features_file, layout, sim_clock, synced_csv, video_file, wav_file
 from collect.corpus import make_plan
 from collect.runner import Summary
-from collect.sample_writer import BOXES_FILE, TEACHER_VIDEO, write_recording
-from collect.verify import verify_sample
-
-
-@dataclass
-class FakeOutcome:
-    success: bool = False
-    reason: str = "moved +0.4 cm away from the robot"
-
-    def as_dict(self):
-        return {"success": self.success, "reason": self.reason}
-
-
-def fake_recording(n: int = 120, w: int = 32, h: int = 24, seed: int = 0):
-    rng = np.random.default_rng(seed)
-    t = np.arange(n) / 30.0
-    pos = np.tile(np.linspace(-20, 20, 10), (n, 1)) + np.sin(t)[:, None]
-    episode = SimpleNamespace(
-        n_frames=n, time=t, position_deg=pos, current=rng.uniform(0, 200, (n, 10)),
-        touch_time=np.where(t > 1, t - 0.01, 0.0), touch_count=(t > 1).astype(int) * np.arange(n),
-        touch=rng.uniform(0, 5, (n, 3)), outcome=FakeOutcome(), placement={"dx": 0.0, "dy": 0.0, "yaw": 0.0},
-        phases=["reach", "push", "back"])
-    frames = lambda: rng.integers(0, 255, (n, h, w, 3), dtype=np.uint8)  # noqa: E731
-    box = SimpleNamespace(x0=3, y0=4, x1=9, y1=10, visible_pixels=30, occluded=False, truncated=False,
-                          out_of_view=False)
-    lead = 0.5
-    audio = (0.1 * rng.standard_normal((int((n / 30 + lead + 0.2) * 48000), 2))).astype(np.float32)
-    return SimpleNamespace(episode=episode, left=frames(), right=frames(), teacher=frames(), boxes=[box] * n,
-                           audio=audio, audio_lead_s=lead, camera_record={"width": w, "height": h},
-                           table_crops={"left": (2, 2, 20, 16), "right": (4, 2, 22, 16)}, seconds={})
+from collect.layout import BOXES_FILE, TEACHER_VIDEO
+from collect.sample_checks import verify_sample
+from collect.sample_writer import write_recording
+from fakes import fake_recording
 
 
 def test_written_sample_is_complete_and_passes_verify(tmp_path):
@@ -49,22 +20,22 @@ def test_written_sample_is_complete_and_passes_verify(tmp_path):
     job = plan.jobs()[0]
     rec = fake_recording()
     d = write_recording(plan.out, job, rec, plan.settings_record())
-    assert d == ef.sample_dir(plan.out, "push", job.sample_number)
+    assert d == layout.sample_dir(plan.out, "push", job.sample_number)
     assert verify_sample(d) == []
     assert len(list((d / "camera1").glob("picture-*.png"))) == 120
     assert (d / "camera2" / "picture-120.png").is_file() and (d / TEACHER_VIDEO).is_file()
     boxes = (d / BOXES_FILE).read_text().splitlines()
     assert boxes[0] == "frame,x0,y0,x1,y1,visible_pixels,occluded,truncated,out_of_view" and len(boxes) == 121
-    data = ef.read_synced_csv(d / ef.synced_csv_name("left"))
-    assert ef.seconds_between(ef.wav_start_isotime(ef.find_wav(d)), data.isotime[0]) == 0.5
+    data = synced_csv.read_synced_csv(d / layout.synced_csv_name("left"))
+    assert sim_clock.seconds_between(wav_file.wav_start_isotime(wav_file.find_wav(d)), data.isotime[0]) == 0.5
     assert data.touch_isotime[0] == "" and data.touch_isotime[-1] != ""
     meta = json.loads((d / "meta.json").read_text())
     assert meta["label"] == "push red car" and meta["object"]["category"] == "car"
     assert meta["trial"] == 1 and meta["seed"] == job.seed and meta["outcome"]["success"] is False
-    feats = ef.read_features(d)
+    feats = features_file.read_features(d)
     assert all(v.shape[0] == 120 for v in feats.values())
     # table videos have each eye's crop size
-    assert ef.read_video(d / ef.video_name("right", "table"), 1).shape[1:3] == (14, 18)
+    assert video_file.read_video(d / layout.video_name("right", "table"), 1).shape[1:3] == (14, 18)
 
 
 def test_writing_the_same_sample_twice_gives_identical_bytes(tmp_path):

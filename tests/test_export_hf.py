@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from collect import emil_files as ef
+from collect import layout, sample_manifest, synced_csv, wav_file
 from collect import hf_export
 from collect.cli import main
 from collect.packed import load_packed
-from collect.sample_writer import read_boxes
+from collect.boxes_file import read_boxes
 
 
 @pytest.fixture(scope="module")
@@ -28,13 +28,13 @@ def exported(tiny_corpus, tmp_path_factory):
 
 
 def assert_rows_match_corpus(ds, corpus) -> None:
-    dirs = ef.list_sample_dirs(corpus)
+    dirs = layout.list_sample_dirs(corpus)
     packed = load_packed(corpus)
     assert len(ds) == len(dirs) == len(packed.sample_id)
     rows = ds.with_format("numpy", dtype=None)  # keep the stored dtypes (datasets casts to float32 by default)
     for i, d in enumerate(dirs):
-        row, m = rows[i], ef.read_manifest(d)
-        data = ef.read_synced_csv(d / ef.synced_csv_name("right"))
+        row, m = rows[i], sample_manifest.read_manifest(d)
+        data = synced_csv.read_synced_csv(d / layout.synced_csv_name("right"))
         assert row["sample_id"] == packed.sample_id[i] == f"{d.parent.name}/{d.name}"
         assert (row["action"], row["object_name"], row["label"]) == (m["action"], m["object_name"], m["label"])
         assert (row["object_shape"], row["object_color"]) == (packed.object_shape[i], packed.object_color[i])
@@ -49,13 +49,13 @@ def assert_rows_match_corpus(ds, corpus) -> None:
         n = packed.lengths[i]
         for key in ("au", "sm", "vi"):
             assert row[key].dtype == np.float32 and np.array_equal(row[key], getattr(packed, key)[i, :n]), key
-        wav = ef.find_wav(d)
+        wav = wav_file.find_wav(d)
         audio, rate = sf.read(io.BytesIO(row["audio"]["bytes"]), dtype="float32", always_2d=True)
-        want_audio, want_rate = ef.read_wav(wav)
+        want_audio, want_rate = wav_file.read_wav(wav)
         assert rate == want_rate and np.array_equal(audio, want_audio)
-        assert row["audio_start_isotime"] == ef.wav_start_isotime(wav)
-        for cam in ef.CAMERAS:
-            assert row[f"{cam}_video"]["bytes"] == (d / ef.video_name(cam)).read_bytes()
+        assert row["audio_start_isotime"] == wav_file.wav_start_isotime(wav)
+        for cam in layout.CAMERAS:
+            assert row[f"{cam}_video"]["bytes"] == (d / layout.video_name(cam)).read_bytes()
 
 
 def test_load_from_disk_gives_the_corpus_arrays(exported, tiny_corpus):

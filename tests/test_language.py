@@ -223,3 +223,10 @@ def test_teacher_corpus_is_12_pairs_per_sample_within_the_vocabulary():
     assert all(set(v) <= vocab for v in variants)
     assert set(L.vocabulary(teacher=False)) < vocab
     L.check_vocabulary(vocab)
+
+
+def test_actions_and_objects_are_the_simulations():
+    from nico_sim.actions import ACTIONS
+    from nico_sim.objects.catalog import EMIL_OBJECT_NAMES
+
+    assert L.ACTIONS == ACTIONS and L.EMIL_OBJECT_NAMES is EMIL_OBJECT_NAMES

@@ -6,7 +6,7 @@ import json
 import pytest
 import torch
 
-from collect.packed import make_synthetic_corpus
+from collect.synthetic_corpus import make_synthetic_corpus
 from model.cli import main
 
 
@@ -93,6 +93,36 @@ def test_bad_input_gives_one_line_and_exit_2(corpus, tmp_path, capsys):
         capsys, ["train", "--corpus", str(corpus), "--resume", "--out", str(tmp_path / "r4")])
     assert "invalid choice" in error_of(capsys, ["train", "--corpus", str(corpus), "--model", "gru"])
     assert not (tmp_path / "r").exists() and not (tmp_path / "r3").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["train", "--splits", "0"], "--splits must be at least 1, got 0"),
+    (["train", "--epochs", "-1"], "--epochs must be at least 1"),
+    (["train", "--patience", "0"], "--patience must be at least 1"),
+    (["train", "--checkpoint-every", "0"], "--checkpoint-every must be at least 1"),
+    (["train", "--threads", "0"], "--threads must be at least 1"),
+    (["train", "--splits", "x"], "invalid int value: 'x'"),
+    (["table1", "--splits", "0"], "--splits must be at least 1, got 0"),
+    (["table2", "--epochs", "0"], "--epochs must be at least 1, got 0"),
+    (["table2", "--jobs", "0"], "--jobs must be at least 1, got 0"),
+    (["table1", "--input-norm", "minmax"], "invalid choice: 'minmax'"),
+])
+def test_every_bad_number_or_choice_exits_2(corpus, tmp_path, capsys, argv, message):
+    out = tmp_path / "run"
+    err = error_of(capsys, [argv[0], "--corpus", str(corpus), "--out", str(out), *argv[1:]])
+    assert message in err and not out.exists()
+
+
+def test_bad_synth_and_figures_input_exits_2(tmp_path, capsys):
+    assert "--samples must be at least 1, got 0" in error_of(capsys, ["synth", "--out", str(tmp_path / "a"), "--samples", "0"])
+    assert "--teacher-variants must be at least 0" in error_of(
+        capsys, ["synth", "--out", str(tmp_path / "b"), "--teacher-variants", "-1"])
+    assert "--max-len must be at least 2, got 1" in error_of(capsys, ["synth", "--out", str(tmp_path / "c"), "--max-len", "1"])
+    (tmp_path / "file").write_text("x")
+    assert "exists and is not a folder" in error_of(capsys, ["synth", "--out", str(tmp_path / "file")])
+    assert "--split must be at least 0" in error_of(capsys, ["figures", str(tmp_path), "--split", "-1"])
+    assert "holds no finished run" in error_of(capsys, ["figures", str(tmp_path)])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 
 def test_word_representation_trains_with_a_glove_file(corpus, tmp_path, capsys):

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from collect.language import phoneme_indices
-from collect.packed import load_packed, make_synthetic_corpus
+from collect.packed import load_packed
+from collect.synthetic_corpus import make_synthetic_corpus
 from model.ceilings import label_ceilings, majority_accuracy
 from model.probe import probe_corpus
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from collect.language import PHONEME_INVENTORY
-from collect.packed import (CorpusError, load_packed, make_synthetic_corpus, packed_path,
-                            write_packed)
+from collect.packed import CorpusError, load_packed, packed_path, write_packed
+from collect.synthetic_corpus import make_synthetic_corpus
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def test_round_trip_keeps_every_array(corpus, tmp_path):
 
 
 def test_no_temp_file_left_behind(corpus):
-    leftovers = [p.name for p in (corpus / "packed").iterdir() if p.suffix == ".tmp"]
+    leftovers = [p.name for p in (corpus / "packed").iterdir() if p.name.startswith(".tmp-")]
     assert leftovers == []
 
 

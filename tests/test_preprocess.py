@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from collect import emil_files as ef
+from collect import features_file, motor_columns, sim_clock, synced_csv, wav_file
 from collect import preprocess as pp
 
 SR = 48000
@@ -76,8 +76,8 @@ def test_sensorimotor_is_8_normalised_positions_then_8_currents():
     pos, cur = rng.uniform(-90, 90, (6, 10)), rng.uniform(0, 900, (6, 10))
     sm = pp.sensorimotor_from_arrays(pos, cur)
     assert sm.shape == (6, 16) and sm.dtype == np.float32
-    np.testing.assert_allclose(sm[:, :8], ef.normalise_positions(pos[:, :8], ef.ARM_MOTORS), atol=1e-6)
-    np.testing.assert_allclose(sm[:, 8:], ef.normalise_currents(cur[:, :8], ef.ARM_MOTORS), atol=1e-6)
+    np.testing.assert_allclose(sm[:, :8], motor_columns.normalise_positions(pos[:, :8], motor_columns.ARM_MOTORS), atol=1e-6)
+    np.testing.assert_allclose(sm[:, 8:], motor_columns.normalise_currents(cur[:, :8], motor_columns.ARM_MOTORS), atol=1e-6)
     pos2 = pos.copy()
     pos2[:, 8:] += 40  # head motors do not enter the stream
     np.testing.assert_array_equal(pp.sensorimotor_from_arrays(pos2, cur), sm)
@@ -115,16 +115,16 @@ def test_smoothed_streams_reduce_noise():
 def test_sample_features_have_one_row_per_right_camera_frame(tmp_path):
     n, off = 40, 0.3
     t = np.arange(n)[:, None] / 30
-    right = ef.SyncedData(20 * np.sin(t + np.arange(10)), 300 + 0 * t + np.arange(10),
-                          ef.frame_isotimes(off, n), [""] * n, np.zeros(n), np.zeros((n, 3)))
-    ef.write_camera_csvs(tmp_path, "right", right)
+    right = synced_csv.SyncedData(20 * np.sin(t + np.arange(10)), 300 + 0 * t + np.arange(10),
+                          sim_clock.frame_isotimes(off, n), [""] * n, np.zeros(n), np.zeros((n, 3)))
+    synced_csv.write_camera_csvs(tmp_path, "right", right)
     audio = burst_audio(off + n / 30 + 0.2, off + 11 / 30)
-    ef.write_wav(tmp_path, audio, ef.isotime(0.0))
+    wav_file.write_wav(tmp_path, audio, sim_clock.isotime(0.0))
     feats = pp.sample_features(tmp_path)
-    assert set(feats) == set(ef.REQUIRED_FEATURE_KEYS)
+    assert set(feats) == set(features_file.REQUIRED_FEATURE_KEYS)
     assert {v.shape[0] for v in feats.values()} == {n}
     assert int(np.argmax(feats["mfcc"][:, 0])) == 11
-    ef.check_features(feats)
+    features_file.check_features(feats)
     in_memory = pp.stream_features(audio, SR, right, off)
     np.testing.assert_allclose(feats["sm"], in_memory["sm"], atol=1e-6)
 

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from collect import emil_files as ef
+from collect import layout, motor_columns, sample_manifest, sim_clock, synced_csv, video_file, wav_file
 from collect.cli import main
-from collect.sample_writer import TEACHER_VIDEO, read_boxes
+from collect.boxes_file import read_boxes
+from collect.layout import TEACHER_VIDEO
 
 
 def read_rrd(path) -> tuple[str, dict[str, list]]:
@@ -36,12 +37,12 @@ def times(batches: list, timeline: str = "time") -> np.ndarray:
 
 
 def stamp(isotime: str) -> np.datetime64:
-    return np.datetime64(ef.parse_isotime(isotime), "ns")
+    return np.datetime64(sim_clock.parse_isotime(isotime), "ns")
 
 
 @pytest.fixture(scope="module")
 def recorded(tiny_corpus, tmp_path_factory):
-    sample = ef.list_sample_dirs(tiny_corpus)[0]
+    sample = layout.list_sample_dirs(tiny_corpus)[0]
     rrd = tmp_path_factory.mktemp("rrd") / "sample.rrd"
     assert main(["view", str(sample), "--out", str(rrd)]) == 0
     return sample, rrd, *read_rrd(rrd)
@@ -50,27 +51,27 @@ def recorded(tiny_corpus, tmp_path_factory):
 def test_recording_has_every_stream(recorded):
     sample, rrd, recording_id, ent = recorded
     assert (sample / TEACHER_VIDEO).is_file()
-    motors = {f"/motors/{kind}/{m}" for kind in ("position", "current") for m in ef.MOTORS}
+    motors = {f"/motors/{kind}/{m}" for kind in ("position", "current") for m in motor_columns.MOTORS}
     timed = {"/cameras/left", "/cameras/right", "/cameras/right/object_box", "/cameras/teacher",
              "/touch/x", "/touch/y", "/touch/z", "/touch/count", "/audio/wav", "/audio/waveform/left",
              "/audio/waveform/right", "/audio/spectrogram"} | motors
     static = {"/sample/label", "/sample/outcome", "/sample/phases", "/audio/waveform/left", "/audio/waveform/right"}
     assert {e for e in ent if not e.endswith(":static")} == timed
     assert {e[:-len(":static")] for e in ent if e.endswith(":static")} - {"/__properties"} == static
-    manifest = ef.read_manifest(sample)
+    manifest = sample_manifest.read_manifest(sample)
     assert recording_id == f"{manifest['action']}/{manifest['sample_number']}"
 
 
 def test_frames_motors_and_touch_follow_the_csv(recorded):
     sample, _, _, ent = recorded
-    data = ef.read_synced_csv(sample / ef.synced_csv_name("right"))
+    data = synced_csv.read_synced_csv(sample / layout.synced_csv_name("right"))
     clock = np.array([stamp(s) for s in data.isotime])
     for cam in ("left", "right"):
-        assert sum(b.num_rows for b in ent[f"/cameras/{cam}"]) == ef.count_video_frames(sample / ef.video_name(cam))
-    assert sum(b.num_rows for b in ent["/cameras/teacher"]) == ef.count_video_frames(sample / TEACHER_VIDEO)
+        assert sum(b.num_rows for b in ent[f"/cameras/{cam}"]) == video_file.count_video_frames(sample / layout.video_name(cam))
+    assert sum(b.num_rows for b in ent["/cameras/teacher"]) == video_file.count_video_frames(sample / TEACHER_VIDEO)
     assert np.array_equal(times(ent["/cameras/right"]), clock)
     assert np.array_equal(times(ent["/cameras/right"], "frame"), np.arange(data.n_rows))
-    for i, motor in enumerate(ef.MOTORS):
+    for i, motor in enumerate(motor_columns.MOTORS):
         assert np.array_equal(times(ent[f"/motors/position/{motor}"]), clock)
         assert np.array_equal(np.concatenate(column(ent[f"/motors/position/{motor}"], "Scalars:scalars")),
                               data.positions[:, i])
@@ -81,7 +82,7 @@ def test_frames_motors_and_touch_follow_the_csv(recorded):
     # the first right-eye image is the video's first frame (JPEG-encoded)
     jpeg = column(ent["/cameras/right"], "EncodedImage:blob")[0][0]
     image = cv2.cvtColor(cv2.imdecode(np.frombuffer(bytes(jpeg), np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-    frame = ef.read_video(sample / ef.video_name("right"), max_frames=1)[0]
+    frame = video_file.read_video(sample / layout.video_name("right"), max_frames=1)[0]
     assert image.shape == frame.shape and np.abs(image.astype(int) - frame).mean() < 4
 
 
@@ -98,13 +99,13 @@ def test_boxes_are_the_ground_truth(recorded):
 
 def test_audio_is_on_the_wav_clock(recorded):
     sample, _, _, ent = recorded
-    wav = ef.find_wav(sample)
-    info = ef.wav_info(wav)
-    start = stamp(ef.wav_start_isotime(wav))
+    wav = wav_file.find_wav(sample)
+    info = wav_file.wav_info(wav)
+    start = stamp(wav_file.wav_start_isotime(wav))
     end = start + np.timedelta64(int(info.duration_s * 1e9), "ns")
     assert list(times(ent["/audio/wav"])) == [start]
     assert bytes(column(ent["/audio/wav"], "AssetAudio:blob")[0][0]) == wav.read_bytes()
-    first_frame = stamp(ef.read_synced_csv(sample / ef.synced_csv_name("right")).isotime[0])
+    first_frame = stamp(synced_csv.read_synced_csv(sample / layout.synced_csv_name("right")).isotime[0])
     assert start < first_frame  # the audio starts before the video, as in EMIL
     for ch in ("left", "right"):
         t = times(ent[f"/audio/waveform/{ch}"])
@@ -116,7 +117,7 @@ def test_audio_is_on_the_wav_clock(recorded):
 
 def test_label_and_episode_text(recorded):
     sample, _, _, ent = recorded
-    manifest = ef.read_manifest(sample)
+    manifest = sample_manifest.read_manifest(sample)
     text = {e: column_static(ent[f"/sample/{e}:static"]) for e in ("label", "outcome", "phases")}
     assert manifest["label"] in text["label"] and " ".join(manifest["phonemes"]) in text["label"]
     assert str(manifest["outcome"]["success"]).lower() in text["outcome"]
@@ -128,10 +129,10 @@ def column_static(batches: list) -> str:
 
 
 def test_default_file_name_in_the_current_folder(tiny_corpus, tmp_path, monkeypatch, capsys):
-    sample = ef.list_sample_dirs(tiny_corpus)[-1]
+    sample = layout.list_sample_dirs(tiny_corpus)[-1]
     monkeypatch.chdir(tmp_path)
     assert main(["view", str(sample)]) == 0
-    manifest = ef.read_manifest(sample)
+    manifest = sample_manifest.read_manifest(sample)
     name = f"{manifest['action']}_{manifest['sample_number']}.rrd"
     assert sorted(p.name for p in tmp_path.iterdir()) == [name]
     assert name in capsys.readouterr().out
@@ -139,7 +140,7 @@ def test_default_file_name_in_the_current_folder(tiny_corpus, tmp_path, monkeypa
 
 
 def test_bad_input_is_one_error_line(tiny_corpus, tmp_path, cli_error, monkeypatch):
-    sample = str(ef.list_sample_dirs(tiny_corpus)[0])
+    sample = str(layout.list_sample_dirs(tiny_corpus)[0])
     out = tmp_path / "x.rrd"
     assert "does not exist" in cli_error(["view", str(tmp_path / "nope"), "--out", str(out)])
     assert "not a sample folder" in cli_error(["view", str(tiny_corpus), "--out", str(out)])

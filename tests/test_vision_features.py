@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from collect import emil_files as ef
+from collect import features_file, layout, sample_manifest, video_file
 from collect import vision_features as vf
 
 SIZE = 32  # the smallest input VGG16 takes; keeps the tests fast on CPU
@@ -234,29 +234,21 @@ def test_pca_is_saved_with_the_corpus_and_loads_back(tmp_path):
     stored = vf.load_pca(path)
     assert (stored.weights, stored.input_size, stored.pca.n_samples) == ("random:seed=0", 64, 300)
     np.testing.assert_array_equal(stored.pca.transform(x[:5]), pca.transform(x[:5]))
-    with pytest.raises(ef.EmilFormatError, match="vision PCA"):
+    with pytest.raises(layout.EmilFormatError, match="vision PCA"):
         vf.load_pca(tmp_path / "none.npz")
 
 
 # --- corpus ----------------------------------------------------------------------------
 
 def write_tiny_sample(corpus, number: int, n: int, seed: int):
-    rng = np.random.default_rng(seed)
-    start = ef.sample_clock_offset_s(number)
-    def synced():
-        return ef.SyncedData(rng.uniform(-20, 20, (n, 10)), rng.uniform(0, 200, (n, 10)),
-                             ef.frame_isotimes(start + 0.2, n), [""] * n, np.zeros(n),
-                             np.zeros((n, 3)))
-    feats = {k: rng.normal(size=(n, d)) for k, d in ef.FEATURE_DIMS.items() if k != "vi"}
-    return ef.write_sample(corpus, number, "push", "red car", {"left": synced(), "right": synced()},
-                           np.zeros((int(48000 * (n / 30 + 0.5)), 2)), ef.isotime(start),
-                           {"left": frames(n, seed, 32, 48), "right": frames(n, seed + 1, 32, 48)},
-                           features=feats)
+    from fakes import write_fake_sample
+
+    return write_fake_sample(corpus, number, "push", "red car", n=n, w=48, h=32, seed=seed)
 
 
 def test_corpus_vision_step_fits_pca_and_extends_every_sample(tmp_path, model):
-    from collect.finalize import vision_step
-    from collect.sample_writer import fc6_cache_path
+    from collect.layout import fc6_cache_path
+    from collect.vision_step import vision_step
     from collect.vision_views import VisionSettings
 
     dirs = [write_tiny_sample(tmp_path, i, 12, i) for i in range(2)]
@@ -266,12 +258,12 @@ def test_corpus_vision_step_fits_pca_and_extends_every_sample(tmp_path, model):
     assert stored.pca.components.shape == (vf.VI_DIM, vf.FC6_DIM)
     assert (stored.weights, stored.input_size) == ("random:seed=0", SIZE)
     for d in dirs:
-        feats = ef.read_features(d)
+        feats = features_file.read_features(d)
         assert feats["vi"].shape == (12, vf.VI_DIM)
-        assert ef.read_manifest(d)["files"] == ef.file_checksums(d)  # manifest refreshed
-        fc6 = vf.fc6_features(model, ef.read_video(d / "right_cam_vision_full.mp4"), SIZE)
+        assert sample_manifest.read_manifest(d)["files"] == sample_manifest.file_checksums(d)  # manifest refreshed
+        fc6 = vf.fc6_features(model, video_file.read_video(d / "right_cam_vision_full.mp4"), SIZE)
         cached = np.load(fc6_cache_path(tmp_path, vision, "push", int(d.name)))
         np.testing.assert_allclose(cached, fc6.astype(np.float16), rtol=1e-3, atol=1e-3)
         np.testing.assert_allclose(feats["vi"], stored.pca.transform(cached), atol=1e-4)
-    both = np.concatenate([ef.read_features(d)["vi"] for d in dirs])
+    both = np.concatenate([features_file.read_features(d)["vi"] for d in dirs])
     np.testing.assert_allclose(both.mean(0), 0, atol=1e-3)  # fitted on exactly these frames

@@ -30,13 +30,13 @@ def test_object_square_stays_inside_the_frame_and_fills_gaps_from_the_nearest_fr
 
 
 def test_views_of_a_sample_folder(tmp_path):
-    from collect import emil_files as ef
+    from collect import layout, video_file
 
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (5, 48, 64, 3), dtype=np.uint8)
     frames[:, 10:20, 30:40] = [255, 0, 0]  # a red object
-    ef.write_video(tmp_path / ef.video_name("right", "full"), frames)
-    ef.write_video(tmp_path / ef.video_name("right", "table"), frames[:, 8:40, 8:56])
+    video_file.write_video(tmp_path / layout.video_name("right", "full"), frames)
+    video_file.write_video(tmp_path / layout.video_name("right", "table"), frames[:, 8:40, 8:56])
     rows = "\n".join(f"{k},30,10,40,20,100,0,0,0" for k in range(5))
     (tmp_path / vv.BOXES_FILE).write_text("frame,x0,y0,x1,y1,visible_pixels,occluded,truncated,out_of_view\n"
                                           + rows + "\n")

@@ -1,6 +1,7 @@
 """The packed training sets of a corpus: ``packed/original.npz`` (one pair per sample) and
 ``packed/teacher.npz`` (12 pairs per sample: WordNet-synonym phrases with sigma 0.01
-perception noise), in the format of ``collect.packed`` (its module docstring and the README describe it).
+perception noise), in the format of ``collect.packed`` (its module docstring and the README describe it),
+padded by ``packed.pack_rows``.
 
 Streams: ``au`` = features.npz ``mfcc``, ``sm`` = the chosen sensorimotor key (``sm`` by
 default, or one of its smoothed versions), ``vi`` = ``vi`` when the corpus has visual
@@ -17,23 +18,21 @@ from typing import Sequence
 
 import numpy as np
 
-from collect import emil_files as ef
-from collect.language import phoneme_indices, teacher_variants
-from collect.packed import MAX_WORDS, PackedSet, packed_path, write_packed
+from collect import features_file, layout, sample_manifest
+from collect.layout import packed_path
+from collect.language import TEACHER_VARIANTS_PER_SAMPLE, teacher_variants
+from collect.packed import pack_rows, write_packed
 from collect.preprocess import derive_seed, teacher_streams
-
-STREAM_KEYS = {"au": "mfcc", "vi": "vi"}
-
 
 def sample_rows(sample_dirs: Sequence[Path], sm_key: str, with_vi: bool) -> list[dict]:
     """Per sample folder: its streams (au, sm = `sm_key`, vi), words, length, id and annotations,
     as the packed sets hold them (unpadded)."""
     rows = []
     for d in sample_dirs:
-        manifest = ef.read_manifest(d)
-        feats = ef.read_features(d)
+        manifest = sample_manifest.read_manifest(d)
+        feats = features_file.read_features(d)
         if with_vi and "vi" not in feats:
-            raise ef.EmilFormatError(f"{d}: features.npz has no 'vi' (run the corpus's vision step)")
+            raise layout.EmilFormatError(f"{d}: features.npz has no 'vi' (run the corpus's vision step)")
         streams = {"au": feats["mfcc"], "sm": feats[sm_key]}
         if with_vi:
             streams["vi"] = feats["vi"]
@@ -58,47 +57,13 @@ def _teacher_rows(rows: list[dict], corpus_seed: int, n_pairs: int) -> list[dict
     return out
 
 
-def pack_rows(rows: list[dict], vocabulary: Sequence[str]) -> PackedSet:
-    """Pad the rows' streams and phonemes into a PackedSet."""
-    n = len(rows)
-    steps = max(r["length"] for r in rows)
-    seqs = [phoneme_indices(r["words"]) for r in rows]
-    width = max(len(s) for s in seqs)
-    phon = np.full((n, width), -1, dtype=np.int16)
-    words = np.full((n, MAX_WORDS), "", dtype="<U32")
-    for i, (row, seq) in enumerate(zip(rows, seqs)):
-        phon[i, :len(seq)] = seq
-        if len(row["words"]) > MAX_WORDS:
-            raise ValueError(f"label {row['words']} has more than {MAX_WORDS} words")
-        words[i, :len(row["words"])] = row["words"]
-    streams = {}
-    for m in rows[0]["streams"]:
-        dim = rows[0]["streams"][m].shape[1]
-        arr = np.zeros((n, steps, dim), dtype=np.float32)
-        for i, row in enumerate(rows):
-            arr[i, :row["length"]] = row["streams"][m]
-        streams[m] = arr
-    col = lambda key: np.array([r[key] for r in rows])  # noqa: E731
-    used = {w for r in rows for w in r["words"]}
-    vocab = sorted(set(vocabulary) | used)
-    return PackedSet(
-        lengths=np.array([r["length"] for r in rows], dtype=np.int32), phonemes=phon,
-        phoneme_lengths=np.array([len(s) for s in seqs], dtype=np.int32), words=words,
-        labels=np.array([" ".join(r["words"]) for r in rows]), sample_id=col("sample_id"),
-        action=col("action"), object_name=col("object_name"), object_shape=col("object_shape"),
-        object_color=col("object_color"), vocabulary=np.array(vocab),
-        au=streams.get("au"), sm=streams.get("sm"), vi=streams.get("vi"),
-        object_mass=col("object_mass").astype(np.float32),
-        object_softness=col("object_softness").astype(np.float32))
-
-
 def pack_corpus(corpus: Path | str, corpus_seed: int, vocabulary: Sequence[str], sm_key: str = "sm",
-                with_vi: bool = True, teacher: bool = True, n_pairs: int = 12) -> dict[str, Path]:
+                with_vi: bool = True, teacher: bool = True, n_pairs: int = TEACHER_VARIANTS_PER_SAMPLE) -> dict[str, Path]:
     """Write packed/original.npz (and packed/teacher.npz) from every complete sample."""
     corpus = Path(corpus)
-    dirs = ef.list_sample_dirs(corpus)
+    dirs = layout.list_sample_dirs(corpus)
     if not dirs:
-        raise ef.EmilFormatError(f"{corpus}: no complete samples to pack")
+        raise layout.EmilFormatError(f"{corpus}: no complete samples to pack")
     rows = sample_rows(dirs, sm_key, with_vi)
     out = {"original": write_packed(packed_path(corpus, False), pack_rows(rows, vocabulary))}
     teacher_file = packed_path(corpus, True)
