@@ -173,14 +173,25 @@ def _check_corpus(config: TrainConfig, modalities: tuple[str, ...], teacher: boo
             make_coding("word", packed, config.glove)
 
 
+def _check_out(value: str | None) -> None:
+    """--out must be a folder, or a path where one can be made (no file in the way)."""
+    if value is None:
+        return
+    path = Path(value)
+    for q in (path, *path.parents):
+        if q.exists():
+            if not q.is_dir():
+                raise ModelError(f"--out {value}: {q} exists and is not a folder")
+            return
+
+
 def run(args: argparse.Namespace) -> int:
+    _check_out(getattr(args, "out", None))
     if args.command == "synth":
         for flag, value, least in (("--samples", args.samples, 1), ("--max-len", args.max_len, 2),
                                    ("--teacher-variants", args.teacher_variants, 0)):
             if value < least:
                 raise ModelError(f"{flag} must be at least {least}, got {value}")
-        if Path(args.out).exists() and not Path(args.out).is_dir():
-            raise ModelError(f"--out {args.out}: exists and is not a folder")
         path = make_synthetic_corpus(args.out, args.samples, args.seed, max_len=args.max_len,
                                      teacher_variants=args.teacher_variants)
         print(f"wrote synthetic corpus {path} ({args.samples} samples, seed {args.seed})")

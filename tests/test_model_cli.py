@@ -96,6 +96,9 @@ def test_bad_input_gives_one_line_and_exit_2(corpus, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
+    (["train", "--out", "FILE"], "exists and is not a folder"),
+    (["table2", "--out", "FILE/sub"], "exists and is not a folder"),
+    (["probe", "--out", "FILE"], "exists and is not a folder"),
     (["train", "--splits", "0"], "--splits must be at least 1, got 0"),
     (["train", "--epochs", "-1"], "--epochs must be at least 1"),
     (["train", "--patience", "0"], "--patience must be at least 1"),
@@ -107,8 +110,10 @@ def test_bad_input_gives_one_line_and_exit_2(corpus, tmp_path, capsys):
     (["table2", "--jobs", "0"], "--jobs must be at least 1, got 0"),
     (["table1", "--input-norm", "minmax"], "invalid choice: 'minmax'"),
 ])
-def test_every_bad_number_or_choice_exits_2(corpus, tmp_path, capsys, argv, message):
+def test_every_bad_number_choice_or_folder_exits_2(corpus, tmp_path, capsys, argv, message):
     out = tmp_path / "run"
+    (tmp_path / "FILE").write_text("x")
+    argv = [a.replace("FILE", str(tmp_path / "FILE")) for a in argv]
     err = error_of(capsys, [argv[0], "--corpus", str(corpus), "--out", str(out), *argv[1:]])
     assert message in err and not out.exists()
 
@@ -120,6 +125,7 @@ def test_bad_synth_and_figures_input_exits_2(tmp_path, capsys):
     assert "--max-len must be at least 2, got 1" in error_of(capsys, ["synth", "--out", str(tmp_path / "c"), "--max-len", "1"])
     (tmp_path / "file").write_text("x")
     assert "exists and is not a folder" in error_of(capsys, ["synth", "--out", str(tmp_path / "file")])
+    assert "exists and is not a folder" in error_of(capsys, ["synth", "--out", str(tmp_path / "file" / "x")])
     assert "--split must be at least 0" in error_of(capsys, ["figures", str(tmp_path), "--split", "-1"])
     assert "holds no finished run" in error_of(capsys, ["figures", str(tmp_path)])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
