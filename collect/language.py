@@ -22,8 +22,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-# The real EMIL recording's object list (names as written; the sim builds 30 of them) is the
-# catalog's, which checks its entries against it.
+# The four actions and the real EMIL recording's object list (names as written; the sim
+# builds 30 of them) are the simulation's own: nico_sim.action_names and the catalog.
+from nico_sim.action_names import ACTIONS
 from nico_sim.objects.catalog import EMIL_OBJECT_NAMES
 
 ARPABET_PHONES: tuple[str, ...] = (
@@ -49,9 +50,6 @@ PHONEME_INDEX: dict[str, int] = {p: i for i, p in enumerate(PHONEME_INVENTORY)}
 #   inventory (the paper's 4 punctuation symbols) so indices never change.
 
 
-# The four actions (the same as nico_sim.actions.ACTIONS, which cannot be imported here
-# without the kinematics: model imports this module; tests/test_language.py checks they agree).
-ACTIONS: tuple[str, ...] = ("push", "pull", "lift", "scoot")
 MAX_WORDS = 4
 UTTERANCE_END = "."
 TEACHER_VARIANTS_PER_SAMPLE = 12

@@ -1,25 +1,19 @@
 """Atomic file writes and state-dict checkpoints (always read back with ``weights_only=True``)."""
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 
+from collect.atomic import atomic_file
 from model.errors import ModelError
 
 
 def _atomic(path: Path, write) -> Path:
+    """Write through ``write(handle)`` under the corpus's one temp-name scheme (collect.atomic)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as tmp, open(tmp, "wb") as handle:
+        write(handle)
     return path
 
 

@@ -229,4 +229,4 @@ def test_actions_and_objects_are_the_simulations():
     from nico_sim.actions import ACTIONS
     from nico_sim.objects.catalog import EMIL_OBJECT_NAMES
 
-    assert L.ACTIONS == ACTIONS and L.EMIL_OBJECT_NAMES is EMIL_OBJECT_NAMES
+    assert L.ACTIONS is ACTIONS and L.EMIL_OBJECT_NAMES is EMIL_OBJECT_NAMES  # one definition each

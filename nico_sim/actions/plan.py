@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..action_names import ACTIONS
 from ..kinematics import arm_kinematics
 from ..objects.catalog import GRASP_PALM_CLEARANCE
 from ..urdf_builder import MARKED_SPOT_XY
 
-ACTIONS: tuple[str, ...] = ("push", "pull", "lift", "scoot")
 SCRIPT_PATH = Path(__file__).with_name("actions.toml")
 HAND_COMMANDS = ("open", "close", "close_index", "bend_thumb")
 ARM_SPEED_LIMIT = 1.2  # rad/s, the speed the arm servos are set to (MX-64 can do 6.6)
