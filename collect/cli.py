@@ -90,16 +90,27 @@ def _execute(plan, args: argparse.Namespace) -> int:
               f"(seed 0), recorded in the manifest; for the real ones run with --vgg-weights imagenet where "
               f"the network allows (it downloads them), or put torchvision's file at {imagenet_cache_path()}",
               file=sys.stderr)
+    from collect.ray_engine import RayUnavailable, check_available
+
+    engine, address = getattr(args, "engine", "local"), getattr(args, "ray_address", None)
+    if address and engine != "ray":
+        return _error("--ray-address needs --engine ray")
+    if engine == "ray":
+        try:
+            check_available()
+        except RayUnavailable as exc:
+            return _error(str(exc))
     n = len(plan.jobs())
     if plan.features:
         print(f"visual features: VGG16 fc6 of the {plan.vgg_view} view at {plan.vgg_size} px in "
               f"{plan.vgg_precision}, PCA to 19 dims", file=sys.stderr)
     print(f"corpus {plan.out}: {n} samples ({len(plan.objects)} objects x {len(plan.actions)} actions x "
-          f"{plan.trials} trials) at {plan.width}x{plan.height} ({plan.renderer}), {plan.workers} workers",
-          file=sys.stderr)
+          f"{plan.trials} trials) at {plan.width}x{plan.height} ({plan.renderer}), "
+          + (f"Ray tasks on {address}" if address else f"{plan.workers} workers")
+          + (" (Ray)" if engine == "ray" and not address else ""), file=sys.stderr)
     try:
-        summary = run_corpus(plan, quiet=args.quiet)
-    except PlanError as exc:
+        summary = run_corpus(plan, quiet=args.quiet, engine=engine, ray_address=address)
+    except (PlanError, RayUnavailable) as exc:
         return _error(str(exc))
     except KeyboardInterrupt:
         print("interrupted: run the same command again to finish the corpus", file=sys.stderr)
@@ -239,6 +250,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--png-frames", action="store_true", help="also write raw camera1/ camera2/ PNG frames")
     run.add_argument("--plots", action="store_true", help="write overview figures into <out>/plots/")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--engine", choices=("local", "ray"), default="local",
+                     help="local: --workers processes here (default); ray: one Ray task per sample "
+                          "(pip install -e '.[ray]'), on a local cluster of --workers CPUs or at --ray-address")
+    run.add_argument("--ray-address", help="a running Ray cluster (auto, or HOST:PORT of its head); the corpus "
+                     "folder must be on storage every node sees, at the same path")
     run.set_defaults(func=_run)
     feat = sub.add_parser("features", help="(re)compute the visual features of a recorded corpus with other "
                           "settings (fc6 cached per setting; PCA, vi, packed sets and manifest redone)")

@@ -7,6 +7,12 @@ limited to one thread per worker). Every sample depends only on its job (seeded)
 corpus-level steps read the samples in sample order, so the corpus is the same whatever
 the number of workers or the order in which samples finish.
 
+With ``--engine ray`` the same ``record_job`` runs as one Ray task per sample
+(``record_job_ray``, through ``collect.ray_engine``) on a local or a real cluster; the
+workers write into the corpus folder (storage every node sees, checked at the start) and
+return the result record; everything else (lock, resume, finishing steps, summary) is this
+module's, on the driver.
+
 Resuming: a sample counts as done when its folder exists (folders appear by an atomic
 rename, complete); leftover temporary folders and files of a killed run are removed, the
 missing samples are recorded and the corpus-level steps redone. Killing the run at any
@@ -21,6 +27,7 @@ import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
+from functools import partial
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -76,6 +83,16 @@ def record_job(corpus: str, job: SampleJob, settings: dict) -> dict:
     result["wall_s"] = time.perf_counter() - t0
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return result
+
+
+def record_job_ray(corpus: str, job: SampleJob, settings: dict, init_args: tuple) -> dict:
+    """``record_job`` as a Ray task: a Ray worker process is reused across tasks, so it is
+    set up (as ``_init_worker``) on its first sample of a run's settings."""
+    if _WORKER.get("init") != init_args:
+        _WORKER.clear()
+        _init_worker(*init_args)
+        _WORKER["init"] = init_args
+    return record_job(corpus, job, settings)
 
 
 # --------------------------------------------------------------------------------------
@@ -150,18 +167,28 @@ def _progress(total: int, initial: int, quiet: bool):
                 file=sys.stderr, desc="recording", smoothing=0.1)
 
 
-def record_samples(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, quiet: bool = False) -> None:
-    """Record `jobs` with plan.workers spawn processes (the database is written by the
-    finishing steps, from the complete folders)."""
-    corpus = plan.out
-    settings = plan.settings_record()
+def record_samples(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, quiet: bool = False,
+                   ray=None) -> None:
+    """Record `jobs` with plan.workers spawn processes, or as Ray tasks on the connected
+    cluster ``ray`` (the database is written by the finishing steps, from the complete
+    folders)."""
     if not jobs:
         return
     t0 = time.perf_counter()
     bar = _progress(summary.planned, summary.already_present, quiet)
+    try:
+        (_record_local if ray is None else partial(_record_ray, ray))(plan, jobs, summary, bar)
+    finally:
+        bar.close()
+    summary.sample_wall_s = time.perf_counter() - t0
+
+
+def _record_local(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar) -> None:
+    corpus = plan.out
+    settings = plan.settings_record()
     workers = max(1, min(plan.workers, len(jobs)))
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_init_worker,
-                               initargs=(plan.features, plan.vgg_weights, plan.vgg_precision))
+                               initargs=_init_args(plan))
     try:
         # keep at most 2 jobs per worker queued so memory stays bounded and order is steady
         queue = list(jobs)
@@ -181,17 +208,36 @@ def record_samples(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, qu
                                                                f"run the same command again to resume"))
                     queue, running = [], {}
                     break
-                _handle(corpus, res, summary)
-                bar.update(1)
-                if res.get("ok"):
-                    bar.set_postfix_str(f"{res['id']} {res.get('wall_s', 0):.0f}s", refresh=False)
+                _finished(corpus, res, summary, bar)
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
-        bar.close()
         raise
     pool.shutdown(wait=True)
-    bar.close()
-    summary.sample_wall_s = time.perf_counter() - t0
+
+
+def _record_ray(ray, plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar) -> None:
+    """One Ray task per sample (1 CPU each, 2 per cluster CPU in flight); a worker that dies
+    costs its sample a retry, a sample's own error is its result (reported once)."""
+    from collect.ray_engine import TaskLost, cluster_cpus, run_tasks
+
+    corpus, settings, init_args = str(plan.out), plan.settings_record(), _init_args(plan)
+    for job, res in run_tasks(ray, record_job_ray, jobs, lambda j: (corpus, j, settings, init_args),
+                              num_cpus=1, window=2 * cluster_cpus(ray)):
+        if isinstance(res, TaskLost):
+            res = {"id": job.sample_id, "job": job, "ok": False,
+                   "error": f"not recorded: {res}; run the same command again to resume"}
+        _finished(plan.out, res, summary, bar)
+
+
+def _init_args(plan: CorpusPlan) -> tuple:
+    return (plan.features, plan.vgg_weights, plan.vgg_precision)
+
+
+def _finished(corpus: Path, res: dict, summary: Summary, bar) -> None:
+    _handle(corpus, res, summary)
+    bar.update(1)
+    if res.get("ok"):
+        bar.set_postfix_str(f"{res['id']} {res.get('wall_s', 0):.0f}s", refresh=False)
 
 
 def _handle(corpus: Path, res: dict, summary: Summary) -> None:
@@ -208,14 +254,23 @@ def _handle(corpus: Path, res: dict, summary: Summary) -> None:
         summary.high_current.append((job.sample_id, res["max_current"]))
 
 
-def run_corpus(plan: CorpusPlan, quiet: bool = False) -> Summary:
-    """Record what is missing, then finish the corpus; returns the summary."""
+def run_corpus(plan: CorpusPlan, quiet: bool = False, engine: str = "local",
+               ray_address: str | None = None) -> Summary:
+    """Record what is missing (in local processes, or with ``engine`` "ray" as Ray tasks on
+    the cluster at ``ray_address``, default a local one of plan.workers CPUs), then finish
+    the corpus here; returns the summary."""
     t0 = time.perf_counter()
     corpus = plan.out
     corpus.mkdir(parents=True, exist_ok=True)
     lock = _lock(corpus)
     try:
-        return _run_locked(plan, quiet, t0)
+        if engine != "ray":
+            return _run_locked(plan, quiet, t0)
+        from collect.ray_engine import check_shared_folder, cluster
+
+        with cluster(ray_address, plan.workers) as ray:
+            check_shared_folder(ray, state_path(corpus))
+            return _run_locked(plan, quiet, t0, ray)
     finally:
         lock.close()
 
@@ -236,7 +291,7 @@ def _lock(corpus: Path):
     return fh
 
 
-def _run_locked(plan: CorpusPlan, quiet: bool, t0: float) -> Summary:
+def _run_locked(plan: CorpusPlan, quiet: bool, t0: float, ray=None) -> Summary:
     corpus = plan.out
     write_settings(plan)
     (corpus / CORPUS_MANIFEST).unlink(missing_ok=True)  # rewritten when the corpus is complete
@@ -244,7 +299,8 @@ def _run_locked(plan: CorpusPlan, quiet: bool, t0: float) -> Summary:
     jobs = plan.jobs()
     pending = [j for j in jobs if not _is_done(corpus, j)]
     summary = Summary(planned=len(jobs), already_present=len(jobs) - len(pending))
-    record_samples(plan, pending, summary, quiet)
+    record_samples(plan, pending, summary, quiet, ray)
+    clean_leftovers(corpus)  # of workers that died mid-sample and were retried
     finish_corpus(plan, quiet, missing=[sid for sid, _ in summary.failures])
     summary.corpus_samples = len(list_sample_dirs(corpus))
     summary.wall_s = time.perf_counter() - t0

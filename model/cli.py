@@ -79,6 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
         table.add_argument("--jobs", type=int, default=1,
                            help="cells trained at once, >= 1, each in its own process with --threads "
                            "threads (default: the cores shared out) (default %(default)s)")
+        table.add_argument("--engine", choices=("local", "ray"), default="local",
+                           help="ray: one Ray task per cell declaring --threads CPUs (default 1), on a local "
+                           "cluster of --jobs x --threads CPUs or at --ray-address (pip install -e '.[ray]') "
+                           "(default %(default)s)")
+        table.add_argument("--ray-address", default=None, help="a running Ray cluster (auto or HOST:PORT)")
         if name == "table1":
             table.add_argument("--glove", default=None, help="GloVe file: adds the word columns")
 
@@ -231,15 +236,25 @@ def run(args: argparse.Namespace) -> int:
     base = _table_config(args)
     if args.jobs < 1:
         raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.ray_address and args.engine != "ray":
+        raise ModelError("--ray-address needs --engine ray")
+    if args.engine == "ray":
+        from collect.ray_engine import RayUnavailable, check_available
+
+        try:
+            check_available()
+        except RayUnavailable as exc:
+            raise ModelError(str(exc)) from None
     out = Path(args.out) if args.out else Path("runs") / args.command
+    engine = {"engine": args.engine, "ray_address": args.ray_address}
     if args.command == "table1":
         _check_corpus(base, base.model.modalities, args.teacher)
         path = run_table1(base, out, teacher=args.teacher, progress=not args.no_progress,
-                          jobs=args.jobs, threads=args.threads)
+                          jobs=args.jobs, threads=args.threads, **engine)
     else:
         _check_corpus(dataclasses.replace(base, glove=None), ("au", "sm", "vi"), args.teacher)
         path = run_table2(base, out, teacher=args.teacher, progress=not args.no_progress,
-                          jobs=args.jobs, threads=args.threads)
+                          jobs=args.jobs, threads=args.threads, **engine)
     print(path.read_text(), end="")
     print(f"written: {path} and {path.with_suffix('.csv')}")
     return 0

@@ -37,13 +37,48 @@ def _worker_init(threads: int) -> None:
     torch.set_num_threads(threads)
 
 
+def _run_ray(config: TrainConfig, run_dir: Path, threads: int) -> RunResult:
+    """One cell as a Ray task (a Ray worker is reused: its thread count is set per task)."""
+    _worker_init(threads)
+    return _run(config, run_dir, False)
+
+
+def _cell_line(done: int, total: int, run_dir: Path, result: RunResult) -> str:
+    mean, se = result.summary["symbol_accuracy"]
+    return f"[{done}/{total}] {run_dir.name}: phoneme accuracy {mean:.1f} ± {se:.1f} %"
+
+
+def _run_cells_ray(jobs: list[tuple[TrainConfig, Path]], progress: bool, workers: int,
+                   threads: int | None, address: str | None) -> list[RunResult]:
+    """Every cell as one Ray task declaring ``threads`` CPUs (default 1), on the cluster at
+    ``address`` or on a local one of ``workers`` x ``threads`` CPUs; a cell's failure stops
+    the table (the finished cells are kept; a rerun resumes)."""
+    from collect.ray_engine import TaskLost, cluster, run_tasks
+
+    threads = threads or 1
+    results: list[RunResult | None] = [None] * len(jobs)
+    with cluster(address, workers * threads) as ray:
+        tasks = run_tasks(ray, _run_ray, range(len(jobs)), lambda i: (*jobs[i], threads),
+                          num_cpus=threads, window=len(jobs))
+        for done, (i, result) in enumerate(tasks, 1):
+            if isinstance(result, TaskLost):
+                raise ModelError(f"cell {jobs[i][1].name}: {result}; run the same command again to resume")
+            results[i] = result
+            if progress:
+                print(_cell_line(done, len(jobs), jobs[i][1], result), file=sys.stderr, flush=True)
+    return results  # type: ignore[return-value]
+
+
 def _run_cells(jobs: list[tuple[TrainConfig, Path]], progress: bool, workers: int,
-               threads: int | None) -> list[RunResult]:
+               threads: int | None, engine: str = "local", address: str | None = None) -> list[RunResult]:
     """Train every (config, run directory) of ``jobs``: in this process when ``workers`` is 1,
     else in ``workers`` spawned processes with ``threads`` torch threads each (default: the
-    cores shared out, at least 1). Progress then is one line per finished cell."""
+    cores shared out, at least 1); with ``engine`` "ray", as Ray tasks (``_run_cells_ray``).
+    Progress then is one line per finished cell."""
     if workers < 1:
         raise ModelError(f"--jobs must be at least 1, got {workers}")
+    if engine == "ray":
+        return _run_cells_ray(jobs, progress, workers, threads, address)
     if workers == 1 or len(jobs) <= 1:
         return [_run(config, run_dir, progress) for config, run_dir in jobs]
     threads = threads or max(1, (os.cpu_count() or 1) // workers)
@@ -58,9 +93,7 @@ def _run_cells(jobs: list[tuple[TrainConfig, Path]], progress: bool, workers: in
                 i = futures[future]
                 results[i] = future.result()
                 if progress:
-                    mean, se = results[i].summary["symbol_accuracy"]
-                    print(f"[{done}/{len(jobs)}] {jobs[i][1].name}: phoneme accuracy "
-                          f"{mean:.1f} ± {se:.1f} %", file=sys.stderr, flush=True)
+                    print(_cell_line(done, len(jobs), jobs[i][1], results[i]), file=sys.stderr, flush=True)
         except BaseException:  # a failed cell: start no more (running ones finish; rerun resumes)
             pool.shutdown(wait=True, cancel_futures=True)
             raise
@@ -79,7 +112,8 @@ def _details(base: TrainConfig, names: list[str], results: list[RunResult]) -> s
 
 
 def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
-               progress: bool = True, jobs: int = 1, threads: int | None = None) -> Path:
+               progress: bool = True, jobs: int = 1, threads: int | None = None,
+               engine: str = "local", ray_address: str | None = None) -> Path:
     """Train CTRNN, MTRNN and AMTRNN on the phonetic (and, with ``base.glove``, word)
     representation of the original (and, with ``teacher``, teacher) data; write
     ``table1.md`` and ``table1.csv`` in ``out``. Returns the Markdown path."""
@@ -96,7 +130,8 @@ def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
                 run_dir = out / f"{'teacher' if flag else 'original'}_{rep}_{variant}"
                 metric = "symbol_accuracy" if rep == "phonetic" else "word_accuracy"
                 plan.append(((variant, data_name(corpus, flag), rep), config, run_dir, metric))
-    results = _run_cells([(c, d) for _, c, d, _ in plan], progress, jobs, threads)
+    results = _run_cells([(c, d) for _, c, d, _ in plan], progress, jobs, threads,
+                         engine, ray_address)
     cells = {key: _cell(key[0], f"{key[1]} / {key[2]}", result, metric)
              for (key, _, _, metric), result in zip(plan, results)}
     details = _details(base, [d.name for _, _, d, _ in plan], results)
@@ -106,7 +141,8 @@ def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
 
 
 def run_table2(base: TrainConfig, out: str | Path, teacher: bool = False,
-               progress: bool = True, jobs: int = 1, threads: int | None = None) -> Path:
+               progress: bool = True, jobs: int = 1, threads: int | None = None,
+               engine: str = "local", ray_address: str | None = None) -> Path:
     """Train the phonetic AMTRNN on each of the 7 modality subsets; write ``table2.md/.csv``."""
     out = Path(out)
     corpus = Path(base.corpus).name
@@ -118,7 +154,8 @@ def run_table2(base: TrainConfig, out: str | Path, teacher: bool = False,
             config = replace(base, teacher=flag, model=model)
             run_dir = out / f"{'teacher' if flag else 'original'}_{combo.replace(',', '+')}"
             plan.append(((data_name(corpus, flag), combo), config, run_dir))
-    results = _run_cells([(c, d) for _, c, d in plan], progress, jobs, threads)
+    results = _run_cells([(c, d) for _, c, d in plan], progress, jobs, threads,
+                         engine, ray_address)
     cells = {key: _cell(key[0], key[1], result, "symbol_accuracy")
              for (key, _, _), result in zip(plan, results)}
     details = _details(base, [d.name for _, _, d in plan], results)
