@@ -53,19 +53,22 @@ def _run_cells_ray(jobs: list[tuple[TrainConfig, Path]], progress: bool, workers
     """Every cell as one Ray task declaring ``threads`` CPUs (default 1), on the cluster at
     ``address`` or on a local one of ``workers`` x ``threads`` CPUs; a cell's failure stops
     the table (the finished cells are kept; a rerun resumes)."""
-    from collect.ray_engine import TaskLost, cluster, run_tasks
+    from collect.ray_engine import RayUnavailable, TaskLost, cluster, run_tasks
 
     threads = threads or 1
     results: list[RunResult | None] = [None] * len(jobs)
-    with cluster(address, workers * threads) as ray:
-        tasks = run_tasks(ray, _run_ray, range(len(jobs)), lambda i: (*jobs[i], threads),
-                          num_cpus=threads, window=len(jobs))
-        for done, (i, result) in enumerate(tasks, 1):
-            if isinstance(result, TaskLost):
-                raise ModelError(f"cell {jobs[i][1].name}: {result}; run the same command again to resume")
-            results[i] = result
-            if progress:
-                print(_cell_line(done, len(jobs), jobs[i][1], result), file=sys.stderr, flush=True)
+    try:
+        with cluster(address, workers * threads) as ray:
+            tasks = run_tasks(ray, _run_ray, range(len(jobs)), lambda i: (*jobs[i], threads),
+                              num_cpus=threads, window=len(jobs))
+            for done, (i, result) in enumerate(tasks, 1):
+                if isinstance(result, TaskLost):
+                    raise ModelError(f"cell {jobs[i][1].name}: {result}; run the same command again to resume")
+                results[i] = result
+                if progress:
+                    print(_cell_line(done, len(jobs), jobs[i][1], result), file=sys.stderr, flush=True)
+    except RayUnavailable as exc:  # the cluster cannot be reached
+        raise ModelError(str(exc)) from None
     return results  # type: ignore[return-value]
 
 
