@@ -19,6 +19,7 @@ import warnings
 from pathlib import Path
 
 from collect.corpus import DEFAULT_RESOLUTION_TEXT, PACKED_SM_KEYS, CorpusPlan
+from collect.ray_engine import ENGINES
 
 PRESETS = {
     # a few samples at low resolution for CI and smoke tests (about 1-2 minutes on 2 cores)
@@ -90,16 +91,12 @@ def _execute(plan, args: argparse.Namespace) -> int:
               f"(seed 0), recorded in the manifest; for the real ones run with --vgg-weights imagenet where "
               f"the network allows (it downloads them), or put torchvision's file at {imagenet_cache_path()}",
               file=sys.stderr)
-    from collect.ray_engine import RayUnavailable, check_available
+    from collect.ray_engine import engine_error
 
     engine, address = getattr(args, "engine", "local"), getattr(args, "ray_address", None)
-    if address and engine != "ray":
-        return _error("--ray-address needs --engine ray")
-    if engine == "ray":
-        try:
-            check_available()
-        except RayUnavailable as exc:
-            return _error(str(exc))
+    problem = engine_error(engine, address)
+    if problem:
+        return _error(problem)
     n = len(plan.jobs())
     if plan.features:
         print(f"visual features: VGG16 fc6 of the {plan.vgg_view} view at {plan.vgg_size} px in "
@@ -250,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--png-frames", action="store_true", help="also write raw camera1/ camera2/ PNG frames")
     run.add_argument("--plots", action="store_true", help="write overview figures into <out>/plots/")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
-    run.add_argument("--engine", choices=("local", "ray"), default="local",
+    run.add_argument("--engine", choices=ENGINES, default="local",
                      help="local: --workers processes here (default); ray: one Ray task per sample "
                           "(pip install -e '.[ray]'), on a local cluster of --workers CPUs or at --ray-address")
     run.add_argument("--ray-address", help="a running Ray cluster (auto, or HOST:PORT of its head); the corpus "

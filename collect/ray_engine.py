@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+ENGINES: tuple[str, ...] = ("local", "ray")
 RAY_MISSING = "--engine ray needs Ray, an optional extra: pip install -e '.[ray]'"
 MAX_RETRIES = 3  # worker deaths a task survives
 
@@ -45,6 +46,18 @@ def _ray():
 def check_available() -> None:
     """Raise RayUnavailable when Ray is not installed (checked before any work starts)."""
     _ray()
+
+
+def engine_error(engine: str, address: str | None) -> str | None:
+    """What is wrong with ``--engine`` / ``--ray-address`` (one line), or None when they can run."""
+    if address and engine != "ray":
+        return "--ray-address needs --engine ray"
+    if engine == "ray":
+        try:
+            check_available()
+        except RayUnavailable as exc:
+            return str(exc)
+    return None
 
 
 @contextmanager

@@ -27,7 +27,6 @@ import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from functools import partial
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -177,7 +176,10 @@ def record_samples(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, qu
     t0 = time.perf_counter()
     bar = _progress(summary.planned, summary.already_present, quiet)
     try:
-        (_record_local if ray is None else partial(_record_ray, ray))(plan, jobs, summary, bar)
+        if ray is None:
+            _record_local(plan, jobs, summary, bar)
+        else:
+            _record_ray(ray, plan, jobs, summary, bar)
     finally:
         bar.close()
     summary.sample_wall_s = time.perf_counter() - t0

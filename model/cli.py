@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from collect.packed import CorpusError
+from collect.ray_engine import ENGINES, engine_error
 from collect.synthetic_corpus import SYNTH_DEFAULTS, make_synthetic_corpus
 from model.config import DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
 from model.ctrnn import VARIANTS
@@ -79,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
         table.add_argument("--jobs", type=int, default=1,
                            help="cells trained at once, >= 1, each in its own process with --threads "
                            "threads (default: the cores shared out) (default %(default)s)")
-        table.add_argument("--engine", choices=("local", "ray"), default="local",
+        table.add_argument("--engine", choices=ENGINES, default="local",
                            help="ray: one Ray task per cell declaring --threads CPUs (default 1), on a local "
                            "cluster of --jobs x --threads CPUs or at --ray-address (pip install -e '.[ray]') "
                            "(default %(default)s)")
@@ -236,15 +237,9 @@ def run(args: argparse.Namespace) -> int:
     base = _table_config(args)
     if args.jobs < 1:
         raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
-    if args.ray_address and args.engine != "ray":
-        raise ModelError("--ray-address needs --engine ray")
-    if args.engine == "ray":
-        from collect.ray_engine import RayUnavailable, check_available
-
-        try:
-            check_available()
-        except RayUnavailable as exc:
-            raise ModelError(str(exc)) from None
+    problem = engine_error(args.engine, args.ray_address)
+    if problem:
+        raise ModelError(problem)
     out = Path(args.out) if args.out else Path("runs") / args.command
     engine = {"engine": args.engine, "ray_address": args.ray_address}
     if args.command == "table1":
