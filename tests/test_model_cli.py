@@ -109,6 +109,7 @@ def test_bad_input_gives_one_line_and_exit_2(corpus, tmp_path, capsys):
     (["table2", "--epochs", "0"], "--epochs must be at least 1, got 0"),
     (["table2", "--jobs", "0"], "--jobs must be at least 1, got 0"),
     (["table1", "--input-norm", "minmax"], "invalid choice: 'minmax'"),
+    (["table2", "--ray-address", "auto"], "--ray-address needs --engine ray"),
 ])
 def test_every_bad_number_choice_or_folder_exits_2(corpus, tmp_path, capsys, argv, message):
     out = tmp_path / "run"
