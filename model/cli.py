@@ -50,7 +50,8 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    f"mean and std (default); none: the raw streams (default {ModelConfig.input_norm})")
     p.add_argument("--decoder-start", choices=DECODER_STARTS, default=None,
                    help="lead: y0 = tanh(z0) and one step before the first output; reference: the "
-                   f"authors' code, y0 = 0, first step = first output (default {ModelConfig.decoder_start})")
+                   "authors' code, y0 = 0, first step = first output; zero-lead: y0 = 0 and two steps "
+                   f"before the first output (default {ModelConfig.decoder_start})")
 
 
 def build_parser() -> argparse.ArgumentParser:

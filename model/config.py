@@ -20,9 +20,11 @@ from model.input_norm import INPUT_NORMS
 
 REPRESENTATIONS: tuple[str, ...] = ("phonetic", "word")
 LOSSES: tuple[str, ...] = ("ce", "mse")
-# How the decoder starts: "lead" (y0 = tanh(z0), decoder_lead steps before the first output)
-# or "reference" (the authors' code: y0 = 0, the first step is the first output).
-DECODER_STARTS: tuple[str, ...] = ("lead", "reference")
+# How the decoder starts: "lead" (y0 = tanh(z0), decoder_lead steps before the first output),
+# "reference" (the authors' code: y0 = 0, the first step is the first output) or "zero-lead"
+# (y0 = 0 as in the authors' code, then decoder_lead + 1 steps before the first output: the
+# zero activations hold the context back one step more).
+DECODER_STARTS: tuple[str, ...] = ("lead", "reference", "zero-lead")
 
 
 def parse_modalities(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:

@@ -14,6 +14,8 @@
   ``decoder_start="reference"`` is the authors' code: initial activations y0 = 0 (z0 as
   above) and the first step is the first output, so the first two outputs cannot depend
   on the input (IO hears the context only through Cf, which hears it one step late).
+  ``decoder_start="zero-lead"`` keeps y0 = 0 and runs ``decoder_lead + 1`` steps before
+  the first output, so that every output can depend on the input.
 - input standardisation (``input_norm="standard"``, default): each member's streams are
   shifted and scaled per dimension by its training rows' statistics (buffers
   ``input_mean_<m>`` and ``input_scale_<m>``, set by :meth:`set_input_statistics`;
@@ -177,7 +179,8 @@ class GroundingModel(nn.Module):
     @property
     def decoder_lead_steps(self) -> int:
         """Decoder steps before the first output (0 with the reference start)."""
-        return self.config.decoder_lead if self.config.decoder_start == "lead" else 0
+        start, lead = self.config.decoder_start, self.config.decoder_lead
+        return {"lead": lead, "reference": 0, "zero-lead": lead + 1}[start]
 
     def decode(self, csc_out: torch.Tensor, steps: int, all_states: bool = False) -> torch.Tensor:
         """Decoder IO states [E, B, steps, D] from the Csc initial state [E, B, csc]
@@ -192,8 +195,9 @@ class GroundingModel(nn.Module):
             Z = recurrence(None, None, cb, a, V, z0, steps=lead + steps, impl=self.config.impl)
         else:  # y0 = 0: the first step hears no activation, only the leak and the bias
             z1 = a[:, None, :] * z0 + cb[:, None, :]
-            rest = [recurrence(None, None, cb, a, V, z1, steps=steps - 1, impl=self.config.impl)] \
-                if steps > 1 else []
+            total = lead + steps
+            rest = [recurrence(None, None, cb, a, V, z1, steps=total - 1, impl=self.config.impl)] \
+                if total > 1 else []
             Z = torch.cat([z1[None], *rest])
         Z = Z.permute(1, 2, 0, 3)
         return Z if all_states else Z[:, :, lead:, :self.config.output_dim]

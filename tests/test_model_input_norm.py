@@ -101,3 +101,16 @@ def test_reference_decoder_start_has_no_lead_and_input_free_first_outputs():
     assert not torch.allclose(out[0, 0, 0], out[0, 1, 0])
     assert lead.decode(csc, 6, all_states=True).shape[2] == 7
     assert model.decode(csc, 6, all_states=True).shape[2] == 6
+
+
+def test_zero_lead_start_is_the_reference_recurrence_with_two_lead_steps():
+    config = ModelConfig(decoder_start="reference", output_steps=6)
+    reference = GroundingModel(config, [2])
+    zero = GroundingModel(dataclasses.replace(config, decoder_start="zero-lead"), [2])
+    zero.load_state_dict(reference.state_dict())
+    csc = torch.randn(1, 3, 12)
+    io = zero.decode(csc, 6)
+    # y0 = 0 as in the authors' code, but the outputs start where the context reaches IO
+    assert torch.allclose(io, reference.decode(csc, 8)[:, :, 2:])
+    assert not torch.allclose(io[0, 0, 0], io[0, 1, 0])
+    assert zero.decoder_lead_steps == 2 and zero.decode(csc, 6, all_states=True).shape[2] == 8
