@@ -7,6 +7,11 @@ facts. Its pooled phoneme accuracy over the corpus's own labels is that knowledg
 *ceiling*: a learner at or below the verb-only ceiling has grounded the verbs and none of
 the objects. On the EMIL labels the ceilings are 29.3 % (nothing), 46.4 % (verb), 69.8 %
 (verb + colour), 67.3 % (verb + noun) and 100 % (verb + object).
+
+"The verb" is the action performed (what the senses can tell), not the word spoken: on the
+original labels the two are one to one; on the teacher set, where the caregiver says one of
+several synonyms for an action, "verb + object" stays below 100 %, because no input tells
+which synonym was said.
 """
 from __future__ import annotations
 
@@ -44,7 +49,7 @@ def _noun(words: np.ndarray) -> str:
 
 def label_ceilings(packed: PackedSet) -> dict[str, float]:
     """The ceilings (fractions) of the packed set's own phoneme labels."""
-    verbs = [str(w) for w in packed.words[:, 0]]
+    verbs = [str(a) for a in packed.action]
     colours = [str(c) for c in packed.object_color]
     nouns = [_noun(w) for w in packed.words]
     objects = [str(o) for o in packed.object_name]

@@ -52,6 +52,16 @@ def test_synth_writes_a_corpus(tmp_path, capsys):
     assert (tmp_path / "c" / "packed" / "teacher.npz").is_file()
 
 
+def test_teacher_table_prints_both_data_sets_ceilings(corpus, tmp_path, capsys):
+    out = tmp_path / "t1"
+    assert main(["table1", "--corpus", str(corpus), "--splits", "1", "--epochs", "1", "--teacher",
+                 "--out", str(out), "--no-progress"]) == 0
+    text = (out / "table1.md").read_text()
+    assert "| teacher_phonetic_amtrnn |" in text
+    original, teacher = [line for line in text.splitlines() if "label ceilings" in line]
+    assert teacher.startswith("teacher data: label ceilings") and original.startswith("label ceilings")
+
+
 def test_table_command_writes_markdown_and_csv(corpus, tmp_path, capsys):
     out = tmp_path / "t2"
     # one split of one epoch per cell keeps this quick; the format is what is checked

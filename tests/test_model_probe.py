@@ -37,6 +37,24 @@ def test_ceilings_of_a_hand_made_label_set(tmp_path):
     assert ceilings["verb"] == pytest.approx(expected)
 
 
+def test_ceilings_key_on_the_action_not_the_spoken_synonym(tmp_path):
+    # teacher-style labels: the same push of the same ball said as "push" and as "shove"
+    labels = [("push", "red", "ball"), ("shove", "red", "ball"), ("pull", "red", "ball"),
+              ("pull", "red", "ball")]
+    seqs = [phoneme_indices(list(w)) for w in labels]
+    width = max(len(s) for s in seqs)
+    phonemes = np.full((len(seqs), width), -1, dtype=np.int16)
+    for i, s in enumerate(seqs):
+        phonemes[i, :len(s)] = s
+    packed = _packed_with_labels(labels, phonemes, tmp_path)
+    packed = dataclasses.replace(packed, action=np.array(["push", "push", "pull", "pull"]))
+    ceilings = label_ceilings(packed)
+    # no input tells which synonym was said: knowing action and object is not enough
+    assert ceilings["verb + object"] < 1.0
+    expected = majority_accuracy(phonemes.astype(np.int64), ["push", "push", "pull", "pull"])
+    assert ceilings["verb + object"] == pytest.approx(expected)
+
+
 def _packed_with_labels(labels, phonemes, folder):
     packed = load_packed(make_synthetic_corpus(folder, len(labels), 0, max_len=8, teacher_variants=0))
     names = np.array([f"{c} {n}" for _, c, n in labels])
