@@ -37,6 +37,7 @@ from pathlib import Path
 from urllib.parse import urlparse
 
 import numpy as np
+from scipy.linalg.blas import dsyrk
 
 from collect.features_file import write_npz
 from collect.layout import VISION_PCA_FILE, EmilFormatError  # noqa: F401 (VISION_PCA_FILE: re-exported)
@@ -374,13 +375,17 @@ def fit_pca(x: np.ndarray, n_components: int = VI_DIM) -> PCA:
 class PCAAccumulator:
     """Streaming PCA: add row batches with `update`, then `fit` (top eigenvectors of the
     covariance: dense eigh up to 512 dims, Lanczos / ARPACK eigsh above).
-    Memory is O(D^2) (128 MiB for fc6), independent of the number of rows."""
+    Memory is O(D^2) (128 MiB for fc6), independent of the number of rows.
+
+    Each batch's Gram matrix is BLAS's symmetric rank-k update (``dsyrk``: the upper
+    triangle only, half the work of ``x.T @ x``, whose upper triangle it equals bit for bit);
+    the lower triangle is mirrored once, in `fit`."""
 
     def __init__(self, dim: int):
         self.dim = int(dim)
         self.n = 0
         self._sum = np.zeros(self.dim)
-        self._gram = np.zeros((self.dim, self.dim))
+        self._gram = np.zeros((self.dim, self.dim), order="F")  # the layout dsyrk returns
         self._shift: np.ndarray | None = None  # first row: centring shift for stability
 
     def update(self, x: np.ndarray) -> None:
@@ -394,12 +399,13 @@ class PCAAccumulator:
         xc = x - self._shift
         self.n += len(x)
         self._sum += xc.sum(axis=0)
-        self._gram += xc.T @ xc
+        self._gram += dsyrk(1.0, xc, trans=1)  # upper triangle of xc.T @ xc, lower left 0
 
     def fit(self, n_components: int = VI_DIM) -> PCA:
         _check_k(n_components, self.n, self.dim)
         mean_c = self._sum / self.n
-        cov = (self._gram - self.n * np.outer(mean_c, mean_c)) / max(self.n - 1, 1)
+        gram = np.triu(self._gram) + np.triu(self._gram, 1).T
+        cov = (gram - self.n * np.outer(mean_c, mean_c)) / max(self.n - 1, 1)
         cov = (cov + cov.T) / 2
         if self.dim > _DENSE_EIGH_MAX_DIM and n_components < self.dim - 1:
             from scipy.sparse.linalg import eigsh
