@@ -378,8 +378,8 @@ class PCAAccumulator:
     Memory is O(D^2) (128 MiB for fc6), independent of the number of rows.
 
     Each batch's Gram matrix is BLAS's symmetric rank-k update (``dsyrk``: the upper
-    triangle only, half the work of ``x.T @ x``, whose upper triangle it equals bit for bit);
-    the lower triangle is mirrored once, in `fit`."""
+    triangle only, half the products of ``x.T @ x``; its result equalled that upper triangle
+    bit for bit on this machine's OpenBLAS); the lower triangle is mirrored once, in `fit`."""
 
     def __init__(self, dim: int):
         self.dim = int(dim)
@@ -399,7 +399,7 @@ class PCAAccumulator:
         xc = x - self._shift
         self.n += len(x)
         self._sum += xc.sum(axis=0)
-        self._gram += dsyrk(1.0, xc, trans=1)  # upper triangle of xc.T @ xc, lower left 0
+        self._gram += dsyrk(1.0, xc, trans=1)  # upper triangle of xc.T @ xc; below it stays 0
 
     def fit(self, n_components: int = VI_DIM) -> PCA:
         _check_k(n_components, self.n, self.dim)

@@ -9,9 +9,9 @@
   states zero except its Csc units, whose initial z is the cell assembly (and y0 = tanh(z0));
   its IO units' internal states at every step are the output (logits for the phonetic
   symbols). IO does not hear Cs, so the context reaches IO one step late (through Cf): the
-  first IO state is the same for every input. With ``decoder_start="lead"`` (default) the
-  decoder therefore runs ``decoder_lead`` (default 1) steps before its first output step;
-  ``decoder_start="reference"`` is the authors' code: initial activations y0 = 0 (z0 as
+  first IO state is the same for every input. With ``decoder_start="lead"`` the decoder
+  therefore runs ``decoder_lead`` (default 1) steps before its first output step;
+  ``decoder_start="reference"`` (default) is the authors' code: initial activations y0 = 0 (z0 as
   above) and the first step is the first output, so the first two outputs cannot depend
   on the input (IO hears the context only through Cf, which hears it one step late).
   ``decoder_start="zero-lead"`` keeps y0 = 0 and runs ``decoder_lead + 1`` steps before
