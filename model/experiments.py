@@ -108,13 +108,20 @@ def _cell(row: str, column: str, result: RunResult, metric: str) -> Cell:
     return Cell(row, column, mean, se, len(result.per_split), metric)
 
 
-def _details(base: TrainConfig, names: list[str], results: list[RunResult],
-             teacher: bool = False) -> str:
+def _details(base: TrainConfig, names: list[str], configs: list[TrainConfig],
+             results: list[RunResult]) -> str:
     """The per-slot metrics of every cell and the label ceilings of the data they were
-    trained on (the original set's, and the teacher set's with ``teacher``), as Markdown."""
-    lines = [ceilings_line(label_ceilings(load_packed(base.corpus)))]
-    if teacher:
-        lines.append("teacher data: " + ceilings_line(label_ceilings(load_packed(base.corpus, teacher=True))))
+    trained on (the original set's, and the teacher set's where a cell used it), as Markdown.
+    The ceilings are the ones each run stored; a run stored before they existed has them
+    computed from the corpus."""
+    ceilings: dict[bool, dict[str, float]] = {}
+    for config, result in zip(configs, results):
+        if result.ceilings:
+            ceilings.setdefault(config.teacher, result.ceilings)
+    lines = []
+    for flag in sorted({c.teacher for c in configs}):  # the original set first
+        found = ceilings.get(flag) or label_ceilings(load_packed(base.corpus, teacher=flag))
+        lines.append(("teacher data: " if flag else "") + ceilings_line(found))
     return "\n" + details_markdown({n: r.summary for n, r in zip(names, results)}, "\n\n".join(lines))
 
 
@@ -141,7 +148,7 @@ def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
                          engine, ray_address)
     cells = {key: _cell(key[0], f"{key[1]} / {key[2]}", result, metric)
              for (key, _, _, metric), result in zip(plan, results)}
-    details = _details(base, [d.name for _, _, d, _ in plan], results, teacher)
+    details = _details(base, [d.name for _, _, d, _ in plan], [c for _, c, _, _ in plan], results)
     atomic_write_text(out / "table1.md", table1_markdown(corpus, cells) + details)
     atomic_write_text(out / "table1.csv", cells_csv(list(cells.values())))
     return out / "table1.md"
@@ -165,7 +172,7 @@ def run_table2(base: TrainConfig, out: str | Path, teacher: bool = False,
                          engine, ray_address)
     cells = {key: _cell(key[0], key[1], result, "symbol_accuracy")
              for (key, _, _), result in zip(plan, results)}
-    details = _details(base, [d.name for _, _, d in plan], results, teacher)
+    details = _details(base, [d.name for _, _, d in plan], [c for _, c, _ in plan], results)
     atomic_write_text(out / "table2.md", table2_markdown(corpus, cells) + details)
     atomic_write_text(out / "table2.csv", cells_csv(list(cells.values())))
     return out / "table2.md"

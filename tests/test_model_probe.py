@@ -23,11 +23,7 @@ def test_majority_accuracy_on_hand_made_labels():
 def test_ceilings_of_a_hand_made_label_set(tmp_path):
     labels = [("push", "red", "ball"), ("push", "red", "car"), ("pull", "blue", "ball"),
               ("pull", "red", "ball")]
-    seqs = [phoneme_indices(list(w)) for w in labels]
-    width = max(len(s) for s in seqs)
-    phonemes = np.full((len(seqs), width), -1, dtype=np.int16)
-    for i, s in enumerate(seqs):
-        phonemes[i, :len(s)] = s
+    phonemes = _phoneme_rows(labels)
     base = _packed_with_labels(labels, phonemes, tmp_path)
     ceilings = label_ceilings(base)
     assert ceilings["verb + object"] == 1.0
@@ -41,11 +37,7 @@ def test_ceilings_key_on_the_action_not_the_spoken_synonym(tmp_path):
     # teacher-style labels: the same push of the same ball said as "push" and as "shove"
     labels = [("push", "red", "ball"), ("shove", "red", "ball"), ("pull", "red", "ball"),
               ("pull", "red", "ball")]
-    seqs = [phoneme_indices(list(w)) for w in labels]
-    width = max(len(s) for s in seqs)
-    phonemes = np.full((len(seqs), width), -1, dtype=np.int16)
-    for i, s in enumerate(seqs):
-        phonemes[i, :len(s)] = s
+    phonemes = _phoneme_rows(labels)
     packed = _packed_with_labels(labels, phonemes, tmp_path)
     packed = dataclasses.replace(packed, action=np.array(["push", "push", "pull", "pull"]))
     ceilings = label_ceilings(packed)
@@ -53,6 +45,15 @@ def test_ceilings_key_on_the_action_not_the_spoken_synonym(tmp_path):
     assert ceilings["verb + object"] < 1.0
     expected = majority_accuracy(phonemes.astype(np.int64), ["push", "push", "pull", "pull"])
     assert ceilings["verb + object"] == pytest.approx(expected)
+
+
+def _phoneme_rows(labels):
+    """The labels' phoneme indices, one row each, -1 padded."""
+    seqs = [phoneme_indices(list(w)) for w in labels]
+    phonemes = np.full((len(seqs), max(len(s) for s in seqs)), -1, dtype=np.int16)
+    for i, s in enumerate(seqs):
+        phonemes[i, :len(s)] = s
+    return phonemes
 
 
 def _packed_with_labels(labels, phonemes, folder):
