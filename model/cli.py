@@ -39,7 +39,9 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epochs", type=int, default=None, help=f"maximum epochs (default "
                    f"{TrainConfig.epochs}, the paper's; early stopping ends most runs sooner)")
     p.add_argument("--patience", type=int, default=None,
-                   help=f"early-stopping patience in epochs (default {TrainConfig.patience})")
+                   help="early-stopping patience in passes over the scenes: epochs of the original data; "
+                   "a teacher epoch shows each scene 12 times, so there ceil(N/12) epochs "
+                   f"(default {TrainConfig.patience})")
     p.add_argument("--seed", type=int, default=None,
                    help=f"split k uses seed+k (default {TrainConfig.seed})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -122,7 +122,8 @@ class TrainConfig:
     splits: int = 10
     seed: int = 0
     epochs: int = 5000  # the paper's ceiling; early stopping ends most runs far sooner
-    patience: int = 150  # 50 stopped half the AMTRNN splits on a ~28 % plateau (README, Results)
+    patience: int = 150  # in passes over the scenes (model.protocol.patience_epochs); 50 stopped
+    # half the AMTRNN splits on a ~28 % plateau (README, Results)
     batch_size: int = 30
     learning_rate: float = 0.01
     rms_rho: float = 0.9

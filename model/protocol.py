@@ -58,10 +58,11 @@ class RunResult:
     epochs: list[int]
     best_epochs: list[int]
     ceilings: dict[str, float] = dataclasses.field(default_factory=dict)
+    patience_epochs: int | None = None  # the early-stopping patience in epochs (see patience_epochs)
 
     def to_dict(self) -> dict:
         return {"per_split": self.per_split, "epochs": self.epochs,
-                "best_epochs": self.best_epochs,
+                "best_epochs": self.best_epochs, "patience_epochs": self.patience_epochs,
                 "summary_percent": {k: {"mean": m, "se": s} for k, (m, s) in self.summary.items()},
                 "label_ceilings_percent": {k: 100.0 * v for k, v in self.ceilings.items()}}
 
@@ -71,7 +72,20 @@ class RunResult:
         summary = {k: (v["mean"], v["se"]) for k, v in data["summary_percent"].items()}
         ceilings = {k: v / 100.0 for k, v in data.get("label_ceilings_percent", {}).items()}
         return cls(run_dir, data["per_split"], summary, data["epochs"], data["best_epochs"],
-                   ceilings)
+                   ceilings, data.get("patience_epochs"))
+
+
+def patience_epochs(patience: int, sample_id: np.ndarray) -> int:
+    """The early-stopping patience in epochs for ``patience`` passes over the scenes.
+
+    ``--patience`` counts passes over the scenes (the recorded samples), so that it waits the
+    same number of parameter updates on either data set: an epoch of the original data shows
+    each scene once, one of the teacher data once per pair (12 times), so there the patience
+    is ``ceil(patience * scenes / rows)`` epochs (150 -> 13).
+    """
+    rows = len(sample_id)
+    scenes = len(np.unique(sample_id))
+    return max(1, math.ceil(patience * scenes / rows)) if rows else int(patience)
 
 
 def prepare(config: TrainConfig) -> tuple[PackedSet, OutputCoding, np.ndarray, ModelConfig]:
@@ -143,6 +157,7 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
     atomic_write_text(run_dir / "coding.json", json.dumps(coding.to_dict()) + "\n")
     atomic_write_text(run_dir / "splits.json", json.dumps([s.to_dict() for s in splits]) + "\n")
 
+    patience = patience_epochs(config.patience, packed.sample_id)
     corpus = TensorCorpus(packed, model_config.modalities, targets)
     model = GroundingModel(model_config, seeds)
     model.set_input_statistics(member_statistics(
@@ -160,7 +175,9 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
     log = _RunLog(run_dir / "train.log")
     log.write(f"{'resume' if start else 'start'} {model_config.variant} "
               f"{'+'.join(model_config.modalities)} {model_config.representation} "
-              f"splits={len(seeds)} epochs={config.epochs} patience={config.patience} at epoch {start}")
+              f"splits={len(seeds)} epochs={config.epochs} patience={config.patience} "
+              f"({patience} epochs, {len(packed.sample_id) / len(np.unique(packed.sample_id)):.1f} "
+              f"rows per scene) at epoch {start}")
     train_rows = [s.train for s in splits]
     val_rows = [s.val for s in splits]
     name = f"{model_config.variant} {'+'.join(model_config.modalities)} {model_config.representation}"
@@ -181,7 +198,7 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
             val_acc = np.full(len(seeds), np.nan)
             for i, e in enumerate(members):
                 val_loss[e], val_acc[e] = val[i]["loss"], val[i]["symbol_accuracy"]
-            _early_stopping(state, epoch, val_loss, members, model, best, config.patience)
+            _early_stopping(state, epoch, val_loss, members, model, best, patience)
             state.history["train_loss"].append(train_loss.tolist())
             state.history["val_loss"].append(val_loss.tolist())
             state.history["val_accuracy"].append(val_acc.tolist())
@@ -203,7 +220,7 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
     _save_checkpoint(checkpoint_path, epoch, model, trainer, best, state)
     model.load_state_dict(best)
     return _finish(run_dir, config, model_config, model, trainer, splits, state, epoch, log,
-                   label_ceilings(packed))
+                   label_ceilings(packed), patience)
 
 
 def _mean(values: np.ndarray) -> float:
@@ -283,7 +300,7 @@ def _restore(checkpoint: dict, model: GroundingModel, trainer: EnsembleTrainer,
 
 def _finish(run_dir: Path, config: TrainConfig, model_config: ModelConfig, model: GroundingModel,
             trainer: EnsembleTrainer, splits: list[Split], state: _State, epoch: int,
-            log: _RunLog, ceilings: dict[str, float]) -> RunResult:
+            log: _RunLog, ceilings: dict[str, float], patience: int) -> RunResult:
     per_split = trainer.evaluate([s.test for s in splits])
     for k, split in enumerate(splits):
         folder = run_dir / f"split_{k:02d}"
@@ -294,7 +311,8 @@ def _finish(run_dir: Path, config: TrainConfig, model_config: ModelConfig, model
     summary = {m: mean_se([100.0 * r[m] for r in per_split]) for m in METRICS}
     losses = np.array(state.history["train_loss"], dtype=float).reshape(-1, len(splits))
     epochs_run = np.isfinite(losses).sum(0).astype(int).tolist()
-    result = RunResult(run_dir, per_split, summary, epochs_run, state.best_epoch.tolist(), ceilings)
+    result = RunResult(run_dir, per_split, summary, epochs_run, state.best_epoch.tolist(), ceilings,
+                       patience)
     atomic_write_text(run_dir / "results.json", json.dumps(result.to_dict(), indent=2) + "\n")
     for m, (mean, se) in summary.items():
         log.write(f"test {m}: {mean:.3f} ± {se:.3f} % over {len(splits)} splits (epoch {epoch})")

@@ -15,7 +15,7 @@ from model.config import ModelConfig, TrainConfig
 from model.data import TensorCorpus
 from model.errors import ModelError
 from model.grounding import GroundingModel
-from model.protocol import load_member, train_run
+from model.protocol import load_member, patience_epochs, train_run
 from model.splits import make_split
 from model.targets import phonetic_coding, target_sequences
 from model.training import EnsembleTrainer
@@ -146,3 +146,24 @@ def test_run_directory_contents_and_early_stopping(corpus, tmp_path):
     model, coding = load_member(run, 1)
     assert model.config.variant == "mtrnn" and coding.representation == "phonetic"
     assert 0.0 <= result.per_split[0]["symbol_accuracy"] <= 1.0
+
+
+def test_patience_counts_passes_over_the_scenes():
+    original = np.arange(240)
+    teacher = np.repeat(np.arange(240), 12)  # 12 pairs per scene, as in the teacher set
+    assert patience_epochs(150, original) == 150
+    assert patience_epochs(150, teacher) == 13  # ceil(150 / 12): the same updates waited
+    assert patience_epochs(5, teacher) == 1
+
+
+def test_teacher_run_waits_its_patience_in_scene_passes(corpus, tmp_path):
+    # the synthetic teacher set holds 3 pairs per scene: patience 3 scene passes = 1 epoch
+    result = train_run(small_config(corpus, teacher=True, patience=3, epochs=40),
+                       tmp_path / "teacher", progress=False)
+    assert result.patience_epochs == 1
+    assert all(e == min(b + 1, 40) for b, e in zip(result.best_epochs, result.epochs))
+    assert "(1 epochs, 3.0 rows per scene)" in (tmp_path / "teacher" / "train.log").read_text()
+    original = train_run(small_config(corpus, patience=3, epochs=40), tmp_path / "original",
+                         progress=False)
+    assert original.patience_epochs == 3
+    assert all(e == min(b + 3, 40) for b, e in zip(original.best_epochs, original.epochs))
