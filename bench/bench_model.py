@@ -21,6 +21,7 @@ spin-waits on a busy core); the ensemble is measured on one thread and on ``--th
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import time
 
@@ -43,6 +44,18 @@ def timed(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - tic)
     return statistics.median(times)
+
+
+def interleaved(first, second, repeats: int) -> tuple[float, float]:
+    """Median seconds of two functions timed in turn (so that load changes hit both alike)."""
+    first(), second()
+    a, b = [], []
+    for _ in range(repeats):
+        for fn, out in ((first, a), (second, b)):
+            tic = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - tic)
+    return statistics.median(a), statistics.median(b)
 
 
 def make_batch(members: int, steps: int, seed: int = 0):
@@ -162,7 +175,7 @@ def main() -> None:
     print(f"floor: naive 79-unit CTRNN loop fwd+bwd {naive_us:.0f} us/step "
           f"(DESIGN.md: ~130); torch.nn.RNN(79) {rnn_us:.0f} us/step (DESIGN.md: ~90)")
 
-    config = ModelConfig(variant="amtrnn")
+    config = ModelConfig(variant="amtrnn")  # impl native: the compiled loop (model/native)
     single = GroundingModel(config, [0])
     s1, l1, t1 = make_batch(1, T)
     fused = timed(fused_step(single, s1, l1, t1), repeats)
@@ -199,6 +212,12 @@ def main() -> None:
     ens1 = timed(fused_step(ensemble, se, le, te), max(1, repeats - 1))
     print(f"ensemble of {E} members, 1 thread: {ens1:.3f} s per batch-of-batches vs sequential "
           f"{sequential:.3f} s (1 thread) -> throughput {sequential / ens1:.2f}x (target >= 5x)")
+    python_loop = GroundingModel(dataclasses.replace(config, impl="fused"), list(range(E)))
+    old, new = interleaved(fused_step(python_loop, se, le, te), fused_step(ensemble, se, le, te),
+                           repeats + 2)
+    print(f"ensemble of {E} members, 1 thread, interleaved: Python loop (impl fused, session 6) "
+          f"{old:.3f} s vs compiled loop (impl {config.impl}) {new:.3f} s per batch-of-batches -> "
+          f"{old / new:.2f}x (target >= 2x)")
     best, best_threads = ens1, 1
     if threads > 1:
         torch.set_num_threads(threads)

@@ -59,7 +59,7 @@ class ModelConfig:
     decoder_lead: int = 1
     decoder_start: str = "reference"  # measured better on the default corpus (README, Results)
     input_norm: str = "standard"
-    impl: str = "fused"
+    impl: str = "native"  # the C++ loop (model/native); "fused" where it cannot be built
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "modalities", parse_modalities(self.modalities))

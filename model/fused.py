@@ -16,14 +16,21 @@ step's data is in cache; no tensor of the size [T, K, B, H] is created besides t
 states. Nothing inside the loop recomputes timescales: ``a``, ``cx``, ``cb`` and ``V`` are
 computed once per forward.
 
-``impl="reference"`` selects the plain per-step autograd loop with the same signature (the
+``impl="native"`` (the models' default) runs the same loops compiled
+(``model/native/recurrence.cpp``, built on first use; see ``model.native``): per step one
+batched product and one pass over the states in each direction, and the weight gradient as
+one product per 32 steps. Where it cannot be built, it falls back to ``impl="fused"``, the
+Python loop below, with a warning. ``impl="reference"`` selects the plain per-step autograd loop with the same signature (the
 fallback, and the ground truth the tests compare against).
 """
 from __future__ import annotations
 
 import torch
 
-IMPLEMENTATIONS: tuple[str, ...] = ("fused", "reference")
+from model import native
+
+IMPLEMENTATIONS: tuple[str, ...] = ("native", "fused", "reference")
+NATIVE_CHUNK = 32  # steps per weight-gradient product in the compiled backward (1: every step)
 _CHUNK = 64  # steps of 1 - y^2 computed at a time in the backward (stays in cache)
 
 
@@ -164,6 +171,51 @@ class _Recurrence(torch.autograd.Function):
         return None, grad_cx, grad_cb, grad_a, grad_V, grad_z0, None, None
 
 
+class _NativeRecurrence(torch.autograd.Function):
+    """The same recurrence and BPTT as :class:`_Recurrence`, each a C++ time loop
+    (``model/native/recurrence.cpp``)."""
+
+    @staticmethod
+    def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed):  # noqa: D102
+        steps = x.shape[0]
+        pooled = last is not None
+        Z = _WORKSPACE.take(steps, z0) if pooled else z0.new_empty(steps, *z0.shape)
+        Y = _WORKSPACE.take(steps + 1, z0) if pooled else z0.new_empty(steps + 1, *z0.shape)
+        native.load().forward(x, cx, cb, a, V, z0, Z, Y)
+        if last is None:
+            ctx.save_for_backward(x, Z, Y, a, V, z0, last)
+            return Z
+        out = _gather_last(Z, last)
+        if grad_needed:
+            ctx.save_for_backward(x, Z, Y, a, V, z0, last)
+            ctx.released = False
+        else:
+            _WORKSPACE.give(Z, Y)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):  # noqa: D102
+        if getattr(ctx, "released", False):
+            raise RuntimeError("the fused recurrence supports one backward per forward "
+                               "(retain_graph is not supported; use impl='reference')")
+        x, Z, Y, a, V, z0, last = ctx.saved_tensors
+        no_last = z0.new_empty(0, dtype=torch.long)
+        grad_cx, grad_cb, grad_a, grad_V, grad_z0 = native.load().backward(
+            grad_out, x, Z, Y, a, V, z0, no_last if last is None else last, NATIVE_CHUNK)
+        if last is not None:
+            ctx.released = True
+            _WORKSPACE.give(Z, Y)
+        needs = ctx.needs_input_grad
+        return (None, grad_cx if needs[1] else None, grad_cb if needs[2] else None,
+                grad_a if needs[3] else None, grad_V if needs[4] else None,
+                grad_z0 if needs[5] else None, None, None)
+
+
+def native_available() -> bool:
+    """Whether the compiled recurrence could be built here (see ``model.native``)."""
+    return native.load() is not None
+
+
 def _reference(x, cx, cb, a, V, z0, last, steps):
     a3, cb3 = a.unsqueeze(1), cb.unsqueeze(1)
     z, states = z0, []
@@ -196,14 +248,17 @@ def recurrence(x: torch.Tensor | None, cx: torch.Tensor | None, cb: torch.Tensor
             raise ValueError("an input needs its gain cx")
     if last is not None:
         last = last.to(device=z0.device, dtype=torch.long)
-    if impl == "fused":
+    if impl == "native" and not native_available():
+        impl = "fused"  # model.native warned once why
+    if impl in ("native", "fused"):
         if x is None:
             # a zero-width input carries the number of steps through the Function
             x = z0.new_zeros(x_steps, z0.shape[0], z0.shape[1], 0)
             cx = z0.new_zeros(z0.shape[0], 0)
         grad_needed = torch.is_grad_enabled() and any(
             t is not None and t.requires_grad for t in (cx, cb, a, V, z0))
-        return _Recurrence.apply(x, cx, cb, a, V, z0, last, grad_needed)
+        function = _NativeRecurrence if impl == "native" else _Recurrence
+        return function.apply(x, cx, cb, a, V, z0, last, grad_needed)
     if impl == "reference":
         return _reference(x, cx, cb, a, V, z0, last, x_steps)
     raise ValueError(f"unknown recurrence implementation {impl!r}; allowed: {', '.join(IMPLEMENTATIONS)}")

@@ -101,10 +101,16 @@ def test_recurrent_init_is_orthogonal_per_layer():
     assert torch.allclose(cs_block @ cs_block.T, torch.eye(4), atol=1e-5)
 
 
-@pytest.mark.parametrize("steps", [17, 150])  # 150 crosses the backward's 64-step chunks
+def test_the_compiled_recurrence_builds_here():
+    # the default implementation; a machine without it trains on the slower Python loop
+    assert fused.native_available(), fused.native.build_error()
+
+
+@pytest.mark.parametrize("impl", ["fused", "native"])
+@pytest.mark.parametrize("steps", [1, 17, 150])  # 150 crosses the backward's chunks (64; native 32)
 @pytest.mark.parametrize("with_last", [False, True])
 @pytest.mark.parametrize("with_input", [False, True])
-def test_fused_matches_reference_values_and_gradients(steps, with_last, with_input):
+def test_fused_matches_reference_values_and_gradients(impl, steps, with_last, with_input):
     g = torch.Generator().manual_seed(steps)
     K, B, H, I = 3, 4, 6, 2
     dt = torch.float64
@@ -117,26 +123,36 @@ def test_fused_matches_reference_values_and_gradients(steps, with_last, with_inp
     last = torch.randint(0, steps, (K, B), generator=g) if with_last else None
     inputs = [t for t in (cx, cb, a, V, z0) if t is not None]
     results = []
-    for impl in ("fused", "reference"):
-        out = recurrence(x, cx, cb, a, V, z0, last, steps=steps, impl=impl)
+    for kind in (impl, "reference"):
+        out = recurrence(x, cx, cb, a, V, z0, last, steps=steps, impl=kind)
         weight = torch.randn(out.shape, dtype=dt, generator=torch.Generator().manual_seed(1))
         results.append([out, *torch.autograd.grad((out * weight).sum(), inputs)])
     for got, want in zip(*results):
         assert torch.allclose(got, want, rtol=1e-10, atol=1e-10)
 
 
-def test_fused_refuses_a_second_backward():
+@pytest.mark.parametrize("impl", ["fused", "native"])
+def test_fused_refuses_a_second_backward(impl):
     cb = torch.zeros(1, 4, requires_grad=True)
     out = recurrence(torch.zeros(5, 1, 2, 2), torch.ones(1, 2), cb, torch.full((1, 4), 0.5),
-                     torch.eye(4)[None], torch.zeros(1, 2, 4), torch.tensor([[4, 2]]))
+                     torch.eye(4)[None], torch.zeros(1, 2, 4), torch.tensor([[4, 2]]), impl=impl)
     out.sum().backward(retain_graph=True)
     with pytest.raises(RuntimeError, match="one backward per forward"):
         out.sum().backward()
 
 
-def test_workspace_reuses_buffers_without_leaking_state():
+@pytest.mark.parametrize("impl", ["fused", "native"])
+def test_workspace_reuses_buffers_without_leaking_state(impl):
     args = (torch.randn(30, 2, 3, 2), torch.ones(2, 2), torch.zeros(2, 5), torch.full((2, 5), 0.3),
             0.3 * torch.randn(2, 5, 5), torch.zeros(2, 3, 5), torch.full((2, 3), 29))
-    first = recurrence(*args)
+    first = recurrence(*args, impl=impl)
     fused._WORKSPACE.give(fused._WORKSPACE.take(31, torch.zeros(2, 3, 5)).fill_(7.0))
-    assert torch.equal(recurrence(*args), first)
+    assert torch.equal(recurrence(*args, impl=impl), first)
+
+
+def test_without_a_compiler_native_falls_back_to_the_python_loop(monkeypatch):
+    monkeypatch.setattr(fused.native, "_state", {"module": None, "error": "no compiler"})
+    args = (torch.randn(9, 2, 3, 2), torch.ones(2, 2), torch.zeros(2, 5), torch.full((2, 5), 0.3),
+            0.3 * torch.randn(2, 5, 5), torch.zeros(2, 3, 5))
+    assert not fused.native_available() and fused.native.build_error() == "no compiler"
+    assert torch.equal(recurrence(*args, impl="native"), recurrence(*args, impl="fused"))

@@ -1,0 +1,198 @@
+// The fused CTRNN recurrence of model/fused.py as one C++ time loop (forward and BPTT).
+//
+//   z_{t+1} = a * z_t + cb + [cx * x_t, 0] + tanh(z_t) @ V        (K networks, batch B, H units)
+//
+// Per step the forward is one batched product (ATen's bmm: MKL/oneDNN) and one pass that adds
+// the leak, bias and input drive, then ATen's vectorised tanh. The backward does per step one
+// batched product g @ V^T and one pass that forms the next gradient (times 1 - y^2, plus the
+// leak), accumulates the leak, bias and gain gradients over the batch, and copies the step's
+// y and g into chunk buffers; every CHUNK steps the weight gradient is one large product
+// [H, CHUNK*B] x [CHUNK*B, H] per network instead of CHUNK products with a contraction of B.
+#include <torch/extension.h>
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <vector>
+
+namespace {
+
+template <typename scalar_t>
+void drive_step(scalar_t* zt, const scalar_t* prev, const scalar_t* a, const scalar_t* cb,
+                const scalar_t* cx, const scalar_t* xt, int64_t K, int64_t B, int64_t H, int64_t I) {
+  at::parallel_for(0, K, 1, [&](int64_t k0, int64_t k1) {
+    for (int64_t k = k0; k < k1; ++k) {
+      const scalar_t* ak = a + k * H;
+      const scalar_t* cbk = cb + k * H;
+      const scalar_t* cxk = cx + k * I;
+      for (int64_t b = 0; b < B; ++b) {
+        const int64_t row = (k * B + b) * H;
+        scalar_t* z = zt + row;
+        const scalar_t* p = prev + row;
+        const scalar_t* x = xt + (k * B + b) * I;
+#pragma omp simd
+        for (int64_t h = 0; h < I; ++h) z[h] += cbk[h] + ak[h] * p[h] + cxk[h] * x[h];
+#pragma omp simd
+        for (int64_t h = I; h < H; ++h) z[h] += cbk[h] + ak[h] * p[h];
+      }
+    }
+  });
+}
+
+template <typename s_t>
+void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor& Z,
+                   const at::Tensor& Y, const at::Tensor& ac, const at::Tensor& Vt,
+                   const at::Tensor& z0c, const at::Tensor& last_c, bool all_states, at::Tensor& g,
+                   at::Tensor& nxt, at::Tensor& grad_V, at::Tensor& grad_a, at::Tensor& grad_cb,
+                   at::Tensor& grad_cx, at::Tensor& Yc, at::Tensor& Gc) {
+  const int64_t T = Z.size(0), K = Z.size(1), B = Z.size(2), H = Z.size(3), I = xc.size(3);
+  const int64_t chunk = Yc.size(1) / B;
+    const int64_t* lastp = all_states ? nullptr : last_c.data_ptr<int64_t>();
+    const s_t* gop = go.data_ptr<s_t>();
+    const s_t* Yp = Y.data_ptr<s_t>();
+    const s_t* Zp = Z.data_ptr<s_t>();
+    const s_t* z0p = z0c.data_ptr<s_t>();
+    const s_t* xp = I ? xc.data_ptr<s_t>() : nullptr;
+    const s_t* ap = ac.data_ptr<s_t>();
+    s_t* gAp = grad_a.data_ptr<s_t>();
+    s_t* gCBp = grad_cb.data_ptr<s_t>();
+    s_t* gCXp = grad_cx.data_ptr<s_t>();
+    s_t* Ycp = Yc.data_ptr<s_t>();
+    s_t* Gcp = Gc.data_ptr<s_t>();
+    const int64_t KBH = K * B * H;
+    // the gradient entering state t: all states', or the rows whose last step is t
+    auto inject = [&](s_t* target, int64_t t) {
+      if (all_states) {
+        const s_t* src = gop + t * KBH;
+        for (int64_t i = 0; i < KBH; ++i) target[i] += src[i];
+        return;
+      }
+      for (int64_t kb = 0; kb < K * B; ++kb) {
+        if (lastp[kb] != t) continue;
+        const s_t* src = gop + kb * H;
+        s_t* dst = target + kb * H;
+        for (int64_t h = 0; h < H; ++h) dst[h] += src[h];
+      }
+    };
+    inject(g.data_ptr<s_t>(), T - 1);
+    int64_t filled = 0;  // steps held in the chunk buffers (slot = position from the chunk's end)
+    for (int64_t t = T - 1; t >= 0; --t) {
+      const s_t* gp = g.data_ptr<s_t>();
+      const s_t* yt = Yp + t * KBH;  // tanh(z_{t-1}): what V multiplied to make z_t
+      const s_t* zprev = t ? Zp + (t - 1) * KBH : z0p;
+      const s_t* xt = I ? xp + t * K * B * I : nullptr;
+      const int64_t slot = filled;
+      if (chunk == 1) grad_V.baddbmm_(Y[t].transpose(1, 2), g);
+      if (t) at::bmm_out(nxt, g, Vt);
+      s_t* np = nxt.data_ptr<s_t>();
+      at::parallel_for(0, K, 1, [&](int64_t k0, int64_t k1) {
+        for (int64_t k = k0; k < k1; ++k) {
+          const s_t* ak = ap + k * H;
+          s_t* gak = gAp + k * H;
+          s_t* gcbk = gCBp + k * H;
+          s_t* gcxk = gCXp + k * I;
+          for (int64_t b = 0; b < B; ++b) {
+            const int64_t row = (k * B + b) * H;
+            const s_t* gr = gp + row;
+            const s_t* yr = yt + row;
+            const s_t* zr = zprev + row;
+#pragma omp simd
+            for (int64_t h = 0; h < H; ++h) {
+              gak[h] += gr[h] * zr[h];
+              gcbk[h] += gr[h];
+            }
+            if (I) {
+              const s_t* xr = xt + (k * B + b) * I;
+#pragma omp simd
+              for (int64_t h = 0; h < I; ++h) gcxk[h] += gr[h] * xr[h];
+            }
+            if (chunk > 1) {
+              s_t* gc = Gcp + ((k * chunk + slot) * B + b) * H;
+              s_t* yc = Ycp + ((k * chunk + slot) * B + b) * H;
+#pragma omp simd
+              for (int64_t h = 0; h < H; ++h) {
+                gc[h] = gr[h];
+                yc[h] = yr[h];
+              }
+            }
+            if (t) {
+              s_t* nr = np + row;
+#pragma omp simd
+              for (int64_t h = 0; h < H; ++h)
+                nr[h] = nr[h] * (s_t(1) - yr[h] * yr[h]) + ak[h] * gr[h];
+            }
+          }
+        }
+      });
+      ++filled;
+      if (filled == chunk || t == 0) {
+        if (chunk > 1)
+          grad_V.baddbmm_(Yc.narrow(1, 0, filled * B).transpose(1, 2), Gc.narrow(1, 0, filled * B));
+        filled = 0;
+      }
+      if (t == 0) break;
+      inject(np, t - 1);
+      std::swap(g, nxt);
+    }
+}
+
+}  // namespace
+
+// Fills Z [T, K, B, H] and Y [T + 1, K, B, H] (contiguous, given by the caller so that their
+// memory can be reused): Y[0] = tanh(z0), Y[t + 1] = tanh(Z[t]).
+void forward(const at::Tensor& x, const at::Tensor& cx, const at::Tensor& cb, const at::Tensor& a,
+             const at::Tensor& V, const at::Tensor& z0, at::Tensor& Z, at::Tensor& Y) {
+  const int64_t T = x.size(0), I = x.size(3);
+  const int64_t K = z0.size(0), B = z0.size(1), H = z0.size(2);
+  auto xc = x.contiguous(), cxc = cx.contiguous(), cbc = cb.contiguous(), ac = a.contiguous();
+  auto Vc = V.contiguous(), z0c = z0.contiguous();
+  TORCH_CHECK(Z.is_contiguous() && Y.is_contiguous() && Z.size(0) == T && Y.size(0) == T + 1,
+              "Z and Y must be contiguous [T, K, B, H] and [T + 1, K, B, H]");
+  auto y0 = Y[0];
+  at::tanh_out(y0, z0c);
+  AT_DISPATCH_FLOATING_TYPES(z0.scalar_type(), "recurrence_forward", [&] {
+    for (int64_t t = 0; t < T; ++t) {
+      auto zt = Z[t];
+      at::bmm_out(zt, Y[t], Vc);
+      const scalar_t* prev = t ? Z[t - 1].data_ptr<scalar_t>() : z0c.data_ptr<scalar_t>();
+      drive_step<scalar_t>(zt.data_ptr<scalar_t>(), prev, ac.data_ptr<scalar_t>(),
+                           cbc.data_ptr<scalar_t>(), cxc.data_ptr<scalar_t>(),
+                           I ? xc[t].data_ptr<scalar_t>() : nullptr, K, B, H, I);
+      auto next = Y[t + 1];
+      at::tanh_out(next, zt);
+    }
+  });
+}
+
+// Gradients (cx [K, I], cb [K, H], a [K, H], V [K, H, H], z0 [K, B, H]) of the loss whose
+// gradient with respect to the states is grad_out: every state's ([T, K, B, H]) when last is
+// empty, else the state at step last[k, b] only (grad_out [K, B, H]).
+std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x,
+                                 const at::Tensor& Z, const at::Tensor& Y, const at::Tensor& a,
+                                 const at::Tensor& V, const at::Tensor& z0, const at::Tensor& last,
+                                 int64_t chunk_steps) {
+  const int64_t T = Z.size(0), K = Z.size(1), B = Z.size(2), H = Z.size(3), I = x.size(3);
+  const bool all_states = last.numel() == 0;
+  auto go = grad_out.contiguous(), xc = x.contiguous(), ac = a.contiguous(), z0c = z0.contiguous();
+  auto Vt = V.transpose(1, 2).contiguous();
+  auto last_c = all_states ? last : last.to(at::kLong).contiguous();
+  auto opts = z0.options();
+  auto g = at::zeros({K, B, H}, opts), nxt = at::empty({K, B, H}, opts);
+  auto grad_V = at::zeros({K, H, H}, opts), grad_a = at::zeros({K, H}, opts);
+  auto grad_cb = at::zeros({K, H}, opts), grad_cx = at::zeros({K, I}, opts);
+  const int64_t chunk = std::max<int64_t>(1, std::min<int64_t>(chunk_steps, T));
+  auto Yc = at::empty({K, chunk * B, H}, opts);  // y of the chunk's steps
+  auto Gc = at::empty({K, chunk * B, H}, opts);  // g of the chunk's steps
+  AT_DISPATCH_FLOATING_TYPES(z0.scalar_type(), "recurrence_backward", [&] {
+    backward_loop<scalar_t>(go, xc, Z, Y, ac, Vt, z0c, last_c, all_states, g, nxt, grad_V, grad_a,
+                            grad_cb, grad_cx, Yc, Gc);
+  });
+  // z_0 enters z_1 through the leak and through tanh(z_0) @ V
+  auto y0 = Y[0];
+  auto grad_z0 = ac.unsqueeze(1) * g + (1 - y0 * y0) * at::bmm(g, Vt);
+  return {grad_cx, grad_cb, grad_a, grad_V, grad_z0};
+}
+
+PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  m.def("forward", &forward, "fused CTRNN recurrence, forward");
+  m.def("backward", &backward, "fused CTRNN recurrence, backward (BPTT)");
+}
