@@ -19,7 +19,7 @@ computed once per forward.
 ``impl="native"`` (the models' default) runs the same loops compiled
 (``model/native/recurrence.cpp``, built on first use; see ``model.native``): per step one
 batched product and one pass over the states in each direction, and the weight gradient as
-one product per 32 steps. Where it cannot be built, it falls back to ``impl="fused"``, the
+one product per 16 steps. Where it cannot be built, it falls back to ``impl="fused"``, the
 Python loop below, with a warning. ``impl="reference"`` selects the plain per-step autograd loop with the same signature (the
 fallback, and the ground truth the tests compare against).
 """
@@ -30,7 +30,7 @@ import torch
 from model import native
 
 IMPLEMENTATIONS: tuple[str, ...] = ("native", "fused", "reference")
-NATIVE_CHUNK = 32  # steps per weight-gradient product in the compiled backward (1: every step)
+NATIVE_CHUNK = 16  # steps per weight-gradient product in the compiled backward (1: every step)
 _CHUNK = 64  # steps of 1 - y^2 computed at a time in the backward (stays in cache)
 
 

@@ -107,7 +107,7 @@ def test_the_compiled_recurrence_builds_here():
 
 
 @pytest.mark.parametrize("impl", ["fused", "native"])
-@pytest.mark.parametrize("steps", [1, 17, 150])  # 150 crosses the backward's chunks (64; native 32)
+@pytest.mark.parametrize("steps", [1, 17, 150])  # 150 crosses the backward's chunks (64; native 16)
 @pytest.mark.parametrize("with_last", [False, True])
 @pytest.mark.parametrize("with_input", [False, True])
 def test_fused_matches_reference_values_and_gradients(impl, steps, with_last, with_input):

@@ -6,8 +6,9 @@
 // the leak, bias and input drive, then ATen's vectorised tanh. The backward does per step one
 // batched product g @ V^T and one pass that forms the next gradient (times 1 - y^2, plus the
 // leak), accumulates the leak, bias and gain gradients over the batch, and copies the step's
-// y and g into chunk buffers; every CHUNK steps the weight gradient is one large product
-// [H, CHUNK*B] x [CHUNK*B, H] per network instead of CHUNK products with a contraction of B.
+// y and g into chunk buffers; every chunk of steps (model.fused.NATIVE_CHUNK, 16) the weight
+// gradient is one product [H, chunk*B] x [chunk*B, H] per network instead of one per step with
+// a contraction of only B.
 #include <torch/extension.h>
 #include <ATen/Parallel.h>
 
