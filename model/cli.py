@@ -14,6 +14,7 @@ from collect.packed import CorpusError
 from collect.ray_engine import ENGINES, engine_error
 from collect.synthetic_corpus import SYNTH_DEFAULTS, make_synthetic_corpus
 from model.config import DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
+from model.fused import PRECISIONS
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
 from model.input_norm import INPUT_NORMS
@@ -24,7 +25,8 @@ TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConf
                   "teacher": TrainConfig.teacher, "splits": TrainConfig.splits,
                   "epochs": TrainConfig.epochs, "patience": TrainConfig.patience,
                   "seed": TrainConfig.seed, "checkpoint_every": TrainConfig.checkpoint_every,
-                  "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start}
+                  "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start,
+                  "precision": ModelConfig.precision}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -54,6 +56,10 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    help="lead: y0 = tanh(z0) and one step before the first output; reference: the "
                    "authors' code, y0 = 0, first step = first output; zero-lead: y0 = 0 and two steps "
                    f"before the first output (default {ModelConfig.decoder_start})")
+    p.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help="fp32: float32 throughout; bf16: the recurrences' products in bfloat16 "
+                   "(fast where the CPU has AMX or AVX512-BF16), states and sums in float32 "
+                   f"(default {ModelConfig.precision})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -137,14 +143,16 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
         stored = dict(old.to_dict(), **{
             "model": old.model.variant, "modalities": ",".join(old.model.modalities),
             "representation": old.model.representation, "loss": old.model.loss,
-            "input_norm": old.model.input_norm, "decoder_start": old.model.decoder_start})
+            "input_norm": old.model.input_norm, "decoder_start": old.model.decoder_start,
+            "precision": old.model.precision})
     representation = _value(args, "representation", stored)
     loss = _value(args, "loss", stored) or ("ce" if representation == "phonetic" else "mse")
     model = ModelConfig(variant=_value(args, "model", stored),
                         modalities=parse_modalities(_value(args, "modalities", stored)),
                         representation=representation, loss=loss,
                         input_norm=_value(args, "input_norm", stored),
-                        decoder_start=_value(args, "decoder_start", stored))
+                        decoder_start=_value(args, "decoder_start", stored),
+                        precision=_value(args, "precision", stored))
     glove = _value(args, "glove", stored)
     config = TrainConfig(corpus=corpus, teacher=bool(_value(args, "teacher", stored)),
                          glove=None if glove is None else str(Path(glove).resolve()),
@@ -164,7 +172,8 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
 def _table_config(args: argparse.Namespace) -> TrainConfig:
     glove = getattr(args, "glove", None)
     model = ModelConfig(input_norm=args.input_norm or TRAIN_DEFAULTS["input_norm"],
-                        decoder_start=args.decoder_start or TRAIN_DEFAULTS["decoder_start"])
+                        decoder_start=args.decoder_start or TRAIN_DEFAULTS["decoder_start"],
+                        precision=args.precision or TRAIN_DEFAULTS["precision"])
     return TrainConfig(corpus=str(Path(args.corpus).resolve()), model=model,
                        glove=None if glove is None else str(Path(glove).resolve()),
                        splits=_value(args, "splits", None), seed=_value(args, "seed", None),

@@ -15,7 +15,7 @@ from pathlib import Path
 from collect.packed import MODALITIES, STREAM_DIMS
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
-from model.fused import IMPLEMENTATIONS
+from model.fused import IMPLEMENTATIONS, PRECISIONS
 from model.input_norm import INPUT_NORMS
 
 REPRESENTATIONS: tuple[str, ...] = ("phonetic", "word")
@@ -60,6 +60,7 @@ class ModelConfig:
     decoder_start: str = "reference"  # measured better on the default corpus (README, Results)
     input_norm: str = "standard"
     impl: str = "native"  # the C++ loop (model/native); "fused" where it cannot be built
+    precision: str = "fp32"  # "bf16": the recurrences' products in bfloat16 (impl native only)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "modalities", parse_modalities(self.modalities))
@@ -81,6 +82,10 @@ class ModelConfig:
         if self.impl not in IMPLEMENTATIONS:
             raise ModelError(f"unknown implementation {self.impl!r}; allowed: "
                              f"{', '.join(IMPLEMENTATIONS)}")
+        if self.precision not in PRECISIONS:
+            raise ModelError(f"unknown precision {self.precision!r}; allowed: {', '.join(PRECISIONS)}")
+        if self.precision == "bf16" and self.impl != "native":
+            raise ModelError(f"--precision bf16 needs the compiled recurrence (impl native), not {self.impl!r}")
         if self.csc > self.encoder_hidden[1] or self.csc > self.decoder_hidden[1]:
             raise ModelError(f"csc ({self.csc}) cannot exceed the Cs layer sizes")
         if self.decoder_start not in DECODER_STARTS:

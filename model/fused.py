@@ -30,6 +30,10 @@ import torch
 from model import native
 
 IMPLEMENTATIONS: tuple[str, ...] = ("native", "fused", "reference")
+# "bf16": the compiled loops take each step's products y @ V and g @ V^T and the weight
+# gradient's chunk products in bfloat16 (AMX / AVX512-BF16 where the CPU has them); states,
+# gradients and their sums stay float32
+PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 NATIVE_CHUNK = 16  # steps per weight-gradient product in the compiled backward (1: every step)
 _CHUNK = 64  # steps of 1 - y^2 computed at a time in the backward (stays in cache)
 
@@ -176,12 +180,13 @@ class _NativeRecurrence(torch.autograd.Function):
     (``model/native/recurrence.cpp``)."""
 
     @staticmethod
-    def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed):  # noqa: D102
+    def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed, bf16):  # noqa: D102
         steps = x.shape[0]
+        ctx.bf16 = bf16
         pooled = last is not None
         Z = _WORKSPACE.take(steps, z0) if pooled else z0.new_empty(steps, *z0.shape)
         Y = _WORKSPACE.take(steps + 1, z0) if pooled else z0.new_empty(steps + 1, *z0.shape)
-        native.load().forward(x, cx, cb, a, V, z0, Z, Y)
+        native.load().forward(x, cx, cb, a, V, z0, Z, Y, bf16)
         if last is None:
             ctx.save_for_backward(x, Z, Y, a, V, z0, last)
             return Z
@@ -201,14 +206,14 @@ class _NativeRecurrence(torch.autograd.Function):
         x, Z, Y, a, V, z0, last = ctx.saved_tensors
         no_last = z0.new_empty(0, dtype=torch.long)
         grad_cx, grad_cb, grad_a, grad_V, grad_z0 = native.load().backward(
-            grad_out, x, Z, Y, a, V, z0, no_last if last is None else last, NATIVE_CHUNK)
+            grad_out, x, Z, Y, a, V, z0, no_last if last is None else last, NATIVE_CHUNK, ctx.bf16)
         if last is not None:
             ctx.released = True
             _WORKSPACE.give(Z, Y)
         needs = ctx.needs_input_grad
         return (None, grad_cx if needs[1] else None, grad_cb if needs[2] else None,
                 grad_a if needs[3] else None, grad_V if needs[4] else None,
-                grad_z0 if needs[5] else None, None, None)
+                grad_z0 if needs[5] else None, None, None, None)
 
 
 def native_available() -> bool:
@@ -232,12 +237,15 @@ def _reference(x, cx, cb, a, V, z0, last, steps):
 
 def recurrence(x: torch.Tensor | None, cx: torch.Tensor | None, cb: torch.Tensor, a: torch.Tensor,
                V: torch.Tensor, z0: torch.Tensor, last: torch.Tensor | None = None,
-               steps: int | None = None, impl: str = "fused") -> torch.Tensor:
+               steps: int | None = None, impl: str = "fused", precision: str = "fp32") -> torch.Tensor:
     """Run K networks over T steps (T = ``x.shape[0]``, or ``steps`` when ``x`` is None).
 
     Returns every state [T, K, B, H] or, with ``last`` [K, B] (indices into T), the state at
-    each sequence's own last step, [K, B, H].
+    each sequence's own last step, [K, B, H]. ``precision="bf16"`` (impl native only; see
+    ``PRECISIONS``) takes the products in bfloat16.
     """
+    if precision not in PRECISIONS:
+        raise ValueError(f"unknown precision {precision!r}; allowed: {', '.join(PRECISIONS)}")
     if x is None:
         if steps is None:
             raise ValueError("a recurrence without input needs steps")
@@ -257,8 +265,10 @@ def recurrence(x: torch.Tensor | None, cx: torch.Tensor | None, cb: torch.Tensor
             cx = z0.new_zeros(z0.shape[0], 0)
         grad_needed = torch.is_grad_enabled() and any(
             t is not None and t.requires_grad for t in (cx, cb, a, V, z0))
-        function = _NativeRecurrence if impl == "native" else _Recurrence
-        return function.apply(x, cx, cb, a, V, z0, last, grad_needed)
+        if impl == "native":
+            return _NativeRecurrence.apply(x, cx, cb, a, V, z0, last, grad_needed,
+                                           precision == "bf16" and z0.dtype == torch.float32)
+        return _Recurrence.apply(x, cx, cb, a, V, z0, last, grad_needed)
     if impl == "reference":
         return _reference(x, cx, cb, a, V, z0, last, x_steps)
     raise ValueError(f"unknown recurrence implementation {impl!r}; allowed: {', '.join(IMPLEMENTATIONS)}")

@@ -162,10 +162,10 @@ class GroundingModel(nn.Module):
         cx = C[:, :self.io_width]
         z0 = X.new_zeros(E * M, B, H)
         if all_states:
-            Z = recurrence(X, cx, cb, A, V, z0, impl=self.config.impl)
+            Z = recurrence(X, cx, cb, A, V, z0, **self._kernel)
             return Z.reshape(T, E, M, B, H).permute(1, 2, 3, 0, 4)
         last = (lengths.to(torch.long) - 1)[:, None, :].expand(E, M, B).reshape(E * M, B)
-        Zlast = recurrence(X, cx, cb, A, V, z0, last, impl=self.config.impl).reshape(E, M, B, H)
+        Zlast = recurrence(X, cx, cb, A, V, z0, last, **self._kernel).reshape(E, M, B, H)
         csc = self.config.csc
         return torch.stack([Zlast[:, i][..., self.unit_index(m)[-csc:]]
                             for i, m in enumerate(self.encoders)], dim=1)
@@ -175,6 +175,10 @@ class GroundingModel(nn.Module):
         E, M, B, csc = csc_in.shape
         flat = csc_in.permute(0, 2, 1, 3).reshape(E, B, M * csc)
         return torch.baddbmm(self.assembly_b[:, None, :], flat, self.assembly_W)
+
+    @property
+    def _kernel(self) -> dict:
+        return {"impl": self.config.impl, "precision": self.config.precision}
 
     @property
     def decoder_lead_steps(self) -> int:
@@ -192,11 +196,11 @@ class GroundingModel(nn.Module):
         lead = self.decoder_lead_steps
         z0 = torch.cat([csc_out.new_zeros(E, B, H - csc), csc_out], dim=-1)
         if self.config.decoder_start == "lead":
-            Z = recurrence(None, None, cb, a, V, z0, steps=lead + steps, impl=self.config.impl)
+            Z = recurrence(None, None, cb, a, V, z0, steps=lead + steps, **self._kernel)
         else:  # y0 = 0: the first step hears no activation, only the leak and the bias
             z1 = a[:, None, :] * z0 + cb[:, None, :]
             total = lead + steps
-            rest = [recurrence(None, None, cb, a, V, z1, steps=total - 1, impl=self.config.impl)] \
+            rest = [recurrence(None, None, cb, a, V, z1, steps=total - 1, **self._kernel)] \
                 if total > 1 else []
             Z = torch.cat([z1[None], *rest])
         Z = Z.permute(1, 2, 0, 3)

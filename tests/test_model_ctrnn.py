@@ -156,3 +156,50 @@ def test_without_a_compiler_native_falls_back_to_the_python_loop(monkeypatch):
             0.3 * torch.randn(2, 5, 5), torch.zeros(2, 3, 5))
     assert not fused.native_available() and fused.native.build_error() == "no compiler"
     assert torch.equal(recurrence(*args, impl="native"), recurrence(*args, impl="fused"))
+
+
+def _bf16_reference(x, cx, cb, a, V, z0, last):
+    """The recurrence with each step's product y @ V taken in bfloat16, by autograd."""
+    I, (K, B, H) = x.shape[-1], z0.shape
+    z, states = z0, []
+    for t in range(x.shape[0]):
+        drive = torch.cat([cb[:, None, :I] + cx[:, None] * x[t], cb[:, None, I:].expand(K, B, H - I)], -1)
+        z = torch.bmm(torch.tanh(z).bfloat16(), V.bfloat16()).float() + a[:, None] * z + drive
+        states.append(z)
+    Z = torch.stack(states)
+    return Z if last is None else fused._gather_last(Z, last)
+
+
+@pytest.mark.parametrize("with_last", [False, True])
+def test_bf16_products_are_the_recurrence_in_bfloat16(with_last):
+    g = torch.Generator().manual_seed(5)
+    steps, K, B, H, I = 70, 3, 4, 24, 5  # 70 steps cross the 16-step weight-gradient chunks
+    x = torch.randn(steps, K, B, I, generator=g)
+    params = [torch.rand(K, I, generator=g), 0.1 * torch.randn(K, H, generator=g),
+              0.5 + 0.4 * torch.rand(K, H, generator=g), torch.randn(K, H, H, generator=g) / H ** 0.5,
+              torch.randn(K, B, H, generator=g)]
+    last = torch.randint(0, steps, (K, B), generator=g) if with_last else None
+
+    def run(fn):
+        inputs = [p.clone().requires_grad_() for p in params]
+        out = fn(*inputs)
+        weight = torch.randn(out.shape, generator=torch.Generator().manual_seed(1))
+        return [out.detach(), *torch.autograd.grad((out * weight).sum(), inputs)]
+
+    def error(a, b):
+        return float((a - b).norm() / b.norm())
+
+    got = run(lambda *p: recurrence(x, *p, last, impl="native", precision="bf16"))
+    want = run(lambda *p: _bf16_reference(x, *p, last))
+    fp32 = run(lambda *p: recurrence(x, *p, last, impl="native"))
+    assert error(got[0], want[0]) < 1e-5  # the states: the same roundings as bfloat16 bmm
+    for a, b in zip(got[1:], want[1:]):  # gradients: autograd also sums V's in bfloat16
+        assert error(a, b) < 1e-2
+    assert error(got[0], fp32[0]) > 1e-4  # bfloat16 was used
+
+
+def test_bf16_needs_the_compiled_recurrence():
+    from model.config import ModelConfig
+    from model.errors import ModelError
+    with pytest.raises(ModelError, match="--precision bf16 needs the compiled recurrence"):
+        ModelConfig(impl="fused", precision="bf16")

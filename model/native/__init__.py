@@ -2,8 +2,8 @@
 
 Built on first use with the machine's C++ compiler (torch.utils.cpp_extension, ninja) into
 ``$NICO_EXTENSIONS_DIR`` (default ``~/.cache/nico_emil_sim/extensions``), in a folder named
-by torch's version and this CPU's instruction-set flags (the code is compiled for the CPU it
-runs on). :func:`load` returns the module, or None (with the reason in :func:`build_error`)
+by the source, torch's version and this CPU's instruction-set flags (the code is compiled for
+the CPU it runs on; checkouts with different sources never share a build). :func:`load` returns the module, or None (with the reason in :func:`build_error`)
 where no compiler is found or the build fails; ``model.fused`` then falls back to its Python
 loop.
 """
@@ -35,7 +35,8 @@ def _build_dir() -> Path:
 
     root = Path(os.environ.get("NICO_EXTENSIONS_DIR",
                                Path.home() / ".cache" / "nico_emil_sim" / "extensions"))
-    key = hashlib.sha1(f"{torch.__version__} {sys.version} {_cpu_flags()}".encode()).hexdigest()[:12]
+    source = hashlib.sha1(_SOURCE.read_bytes()).hexdigest()
+    key = hashlib.sha1(f"{torch.__version__} {sys.version} {_cpu_flags()} {source}".encode()).hexdigest()[:12]
     return root / f"recurrence-{key}"
 
 

@@ -13,13 +13,32 @@
 #include <ATen/Parallel.h>
 
 #include <algorithm>
+#include <cstdint>
+#include <type_traits>
 #include <vector>
 
 namespace {
 
+// bfloat16 <-> float32 on the bits (round to nearest even; the states are finite)
+inline float bf16_to_float(uint16_t v) { return __builtin_bit_cast(float, uint32_t(v) << 16); }
+inline uint16_t float_to_bf16(float f) {
+  uint32_t u = __builtin_bit_cast(uint32_t, f);
+  return uint16_t((u + 0x7FFFu + ((u >> 16) & 1u)) >> 16);
+}
+
+void to_bf16(uint16_t* out, const float* in, int64_t n) {
+#pragma omp simd
+  for (int64_t i = 0; i < n; ++i) out[i] = float_to_bf16(in[i]);
+}
+
+inline uint16_t* bf16_ptr(at::Tensor& t) { return reinterpret_cast<uint16_t*>(t.data_ptr<at::BFloat16>()); }
+
+// z_t = [prod] + a * z_{t-1} + cb + [cx * x_t, 0], where prod (bf16) is y_t @ V, or (prod
+// null) z_t already holds y_t @ V
 template <typename scalar_t>
 void drive_step(scalar_t* zt, const scalar_t* prev, const scalar_t* a, const scalar_t* cb,
-                const scalar_t* cx, const scalar_t* xt, int64_t K, int64_t B, int64_t H, int64_t I) {
+                const scalar_t* cx, const scalar_t* xt, int64_t K, int64_t B, int64_t H, int64_t I,
+                const uint16_t* prod) {
   at::parallel_for(0, K, 1, [&](int64_t k0, int64_t k1) {
     for (int64_t k = k0; k < k1; ++k) {
       const scalar_t* ak = a + k * H;
@@ -30,6 +49,11 @@ void drive_step(scalar_t* zt, const scalar_t* prev, const scalar_t* a, const sca
         scalar_t* z = zt + row;
         const scalar_t* p = prev + row;
         const scalar_t* x = xt + (k * B + b) * I;
+        if (prod) {
+          const uint16_t* q = prod + row;
+#pragma omp simd
+          for (int64_t h = 0; h < H; ++h) z[h] = bf16_to_float(q[h]);
+        }
 #pragma omp simd
         for (int64_t h = 0; h < I; ++h) z[h] += cbk[h] + ak[h] * p[h] + cxk[h] * x[h];
 #pragma omp simd
@@ -44,7 +68,19 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
                    const at::Tensor& Y, const at::Tensor& ac, const at::Tensor& Vt,
                    const at::Tensor& z0c, const at::Tensor& last_c, bool all_states, at::Tensor& g,
                    at::Tensor& nxt, at::Tensor& grad_V, at::Tensor& grad_a, at::Tensor& grad_cb,
-                   at::Tensor& grad_cx, at::Tensor& Yc, at::Tensor& Gc) {
+                   at::Tensor& grad_cx, at::Tensor& Yc, at::Tensor& Gc, const at::Tensor& Vtb) {
+  // with bf16 products (Vtb defined), g @ V^T is taken in bfloat16 (AMX where the CPU has it)
+  const bool bf16 = Vtb.defined();
+  at::Tensor gb, pb;  // bf16(g) and bf16(g @ V^T)
+  uint16_t *gbp = nullptr, *pbp = nullptr, *Ycbp = nullptr, *Gcbp = nullptr;
+  at::Tensor Ycb, Gcb;
+  if (bf16) {
+    gb = at::empty(g.sizes(), g.options().dtype(at::kBFloat16));
+    pb = at::empty_like(gb);
+    Ycb = at::empty(Yc.sizes(), gb.options());
+    Gcb = at::empty(Gc.sizes(), gb.options());
+    gbp = bf16_ptr(gb), pbp = bf16_ptr(pb), Ycbp = bf16_ptr(Ycb), Gcbp = bf16_ptr(Gcb);
+  }
   const int64_t T = Z.size(0), K = Z.size(1), B = Z.size(2), H = Z.size(3), I = xc.size(3);
   const int64_t chunk = Yc.size(1) / B;
     const int64_t* lastp = all_states ? nullptr : last_c.data_ptr<int64_t>();
@@ -75,6 +111,9 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
       }
     };
     inject(g.data_ptr<s_t>(), T - 1);
+    if constexpr (std::is_same_v<s_t, float>) {
+      if (bf16) to_bf16(gbp, g.data_ptr<float>(), KBH);
+    }
     int64_t filled = 0;  // steps held in the chunk buffers (slot = position from the chunk's end)
     for (int64_t t = T - 1; t >= 0; --t) {
       const s_t* gp = g.data_ptr<s_t>();
@@ -83,7 +122,11 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
       const s_t* xt = I ? xp + t * K * B * I : nullptr;
       const int64_t slot = filled;
       if (chunk == 1) grad_V.baddbmm_(Y[t].transpose(1, 2), g);
-      if (t) at::bmm_out(nxt, g, Vt);
+      if (t && bf16) {
+        at::bmm_out(pb, gb, Vtb);
+      } else if (t) {
+        at::bmm_out(nxt, g, Vt);
+      }
       s_t* np = nxt.data_ptr<s_t>();
       at::parallel_for(0, K, 1, [&](int64_t k0, int64_t k1) {
         for (int64_t k = k0; k < k1; ++k) {
@@ -106,9 +149,16 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
 #pragma omp simd
               for (int64_t h = 0; h < I; ++h) gcxk[h] += gr[h] * xr[h];
             }
-            if (chunk > 1) {
-              s_t* gc = Gcp + ((k * chunk + slot) * B + b) * H;
-              s_t* yc = Ycp + ((k * chunk + slot) * B + b) * H;
+            const int64_t crow = ((k * chunk + slot) * B + b) * H;
+            if constexpr (std::is_same_v<s_t, float>) {
+              if (bf16 && chunk > 1) {
+                to_bf16(Gcbp + crow, gr, H);
+                to_bf16(Ycbp + crow, yr, H);
+              }
+            }
+            if (chunk > 1 && !bf16) {
+              s_t* gc = Gcp + crow;
+              s_t* yc = Ycp + crow;
 #pragma omp simd
               for (int64_t h = 0; h < H; ++h) {
                 gc[h] = gr[h];
@@ -117,21 +167,39 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
             }
             if (t) {
               s_t* nr = np + row;
+              if (bf16) {
+                const uint16_t* q = pbp + row;
 #pragma omp simd
-              for (int64_t h = 0; h < H; ++h)
-                nr[h] = nr[h] * (s_t(1) - yr[h] * yr[h]) + ak[h] * gr[h];
+                for (int64_t h = 0; h < H; ++h)
+                  nr[h] = bf16_to_float(q[h]) * (s_t(1) - yr[h] * yr[h]) + ak[h] * gr[h];
+              } else {
+#pragma omp simd
+                for (int64_t h = 0; h < H; ++h)
+                  nr[h] = nr[h] * (s_t(1) - yr[h] * yr[h]) + ak[h] * gr[h];
+              }
+              // the gradient entering state t - 1 from the output
+              const s_t* src = all_states ? gop + (t - 1) * KBH + row
+                                          : (lastp[k * B + b] == t - 1 ? gop + (k * B + b) * H : nullptr);
+              if (src) {
+#pragma omp simd
+                for (int64_t h = 0; h < H; ++h) nr[h] += src[h];
+              }
+              if constexpr (std::is_same_v<s_t, float>) {
+                if (bf16) to_bf16(gbp + row, nr, H);
+              }
             }
           }
         }
       });
       ++filled;
       if (filled == chunk || t == 0) {
-        if (chunk > 1)
+        if (chunk > 1 && bf16)
+          grad_V.add_(at::bmm(Ycb.narrow(1, 0, filled * B).transpose(1, 2), Gcb.narrow(1, 0, filled * B)));
+        else if (chunk > 1)
           grad_V.baddbmm_(Yc.narrow(1, 0, filled * B).transpose(1, 2), Gc.narrow(1, 0, filled * B));
         filled = 0;
       }
       if (t == 0) break;
-      inject(np, t - 1);
       std::swap(g, nxt);
     }
 }
@@ -141,25 +209,39 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
 // Fills Z [T, K, B, H] and Y [T + 1, K, B, H] (contiguous, given by the caller so that their
 // memory can be reused): Y[0] = tanh(z0), Y[t + 1] = tanh(Z[t]).
 void forward(const at::Tensor& x, const at::Tensor& cx, const at::Tensor& cb, const at::Tensor& a,
-             const at::Tensor& V, const at::Tensor& z0, at::Tensor& Z, at::Tensor& Y) {
+             const at::Tensor& V, const at::Tensor& z0, at::Tensor& Z, at::Tensor& Y, bool bf16) {
   const int64_t T = x.size(0), I = x.size(3);
   const int64_t K = z0.size(0), B = z0.size(1), H = z0.size(2);
   auto xc = x.contiguous(), cxc = cx.contiguous(), cbc = cb.contiguous(), ac = a.contiguous();
   auto Vc = V.contiguous(), z0c = z0.contiguous();
   TORCH_CHECK(Z.is_contiguous() && Y.is_contiguous() && Z.size(0) == T && Y.size(0) == T + 1,
               "Z and Y must be contiguous [T, K, B, H] and [T + 1, K, B, H]");
+  TORCH_CHECK(!bf16 || z0.scalar_type() == at::kFloat, "bf16 products need float32 states");
   auto y0 = Y[0];
   at::tanh_out(y0, z0c);
+  at::Tensor Vb, yb, pb;  // bf16 products: V, y_t and y_t @ V in bfloat16, states in float32
+  if (bf16) {
+    Vb = Vc.to(at::kBFloat16);
+    yb = y0.to(at::kBFloat16);
+    pb = at::empty_like(yb);
+  }
   AT_DISPATCH_FLOATING_TYPES(z0.scalar_type(), "recurrence_forward", [&] {
     for (int64_t t = 0; t < T; ++t) {
       auto zt = Z[t];
-      at::bmm_out(zt, Y[t], Vc);
+      if (bf16)
+        at::bmm_out(pb, yb, Vb);
+      else
+        at::bmm_out(zt, Y[t], Vc);
       const scalar_t* prev = t ? Z[t - 1].data_ptr<scalar_t>() : z0c.data_ptr<scalar_t>();
       drive_step<scalar_t>(zt.data_ptr<scalar_t>(), prev, ac.data_ptr<scalar_t>(),
                            cbc.data_ptr<scalar_t>(), cxc.data_ptr<scalar_t>(),
-                           I ? xc[t].data_ptr<scalar_t>() : nullptr, K, B, H, I);
+                           I ? xc[t].data_ptr<scalar_t>() : nullptr, K, B, H, I,
+                           bf16 ? bf16_ptr(pb) : nullptr);
       auto next = Y[t + 1];
       at::tanh_out(next, zt);
+      if constexpr (std::is_same_v<scalar_t, float>) {
+        if (bf16) to_bf16(bf16_ptr(yb), next.data_ptr<float>(), K * B * H);
+      }
     }
   });
 }
@@ -170,7 +252,7 @@ void forward(const at::Tensor& x, const at::Tensor& cx, const at::Tensor& cb, co
 std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x,
                                  const at::Tensor& Z, const at::Tensor& Y, const at::Tensor& a,
                                  const at::Tensor& V, const at::Tensor& z0, const at::Tensor& last,
-                                 int64_t chunk_steps) {
+                                 int64_t chunk_steps, bool bf16) {
   const int64_t T = Z.size(0), K = Z.size(1), B = Z.size(2), H = Z.size(3), I = x.size(3);
   const bool all_states = last.numel() == 0;
   auto go = grad_out.contiguous(), xc = x.contiguous(), ac = a.contiguous(), z0c = z0.contiguous();
@@ -183,9 +265,12 @@ std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x
   const int64_t chunk = std::max<int64_t>(1, std::min<int64_t>(chunk_steps, T));
   auto Yc = at::empty({K, chunk * B, H}, opts);  // y of the chunk's steps
   auto Gc = at::empty({K, chunk * B, H}, opts);  // g of the chunk's steps
+  TORCH_CHECK(!bf16 || z0.scalar_type() == at::kFloat, "bf16 products need float32 states");
+  at::Tensor Vtb;
+  if (bf16) Vtb = Vt.to(at::kBFloat16);
   AT_DISPATCH_FLOATING_TYPES(z0.scalar_type(), "recurrence_backward", [&] {
     backward_loop<scalar_t>(go, xc, Z, Y, ac, Vt, z0c, last_c, all_states, g, nxt, grad_V, grad_a,
-                            grad_cb, grad_cx, Yc, Gc);
+                            grad_cb, grad_cx, Yc, Gc, Vtb);
   });
   // z_0 enters z_1 through the leak and through tanh(z_0) @ V
   auto y0 = Y[0];
