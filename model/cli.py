@@ -14,7 +14,7 @@ from collect.packed import CorpusError
 from collect.ray_engine import ENGINES, engine_error
 from collect.synthetic_corpus import SYNTH_DEFAULTS, make_synthetic_corpus
 from model.config import DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
-from model.fused import PRECISIONS
+from model.fused import IMPLEMENTATIONS, PRECISIONS
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
 from model.input_norm import INPUT_NORMS
@@ -26,7 +26,7 @@ TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConf
                   "epochs": TrainConfig.epochs, "patience": TrainConfig.patience,
                   "seed": TrainConfig.seed, "checkpoint_every": TrainConfig.checkpoint_every,
                   "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start,
-                  "precision": ModelConfig.precision}
+                  "precision": ModelConfig.precision, "impl": ModelConfig.impl}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -60,6 +60,10 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    help="fp32: float32 throughout; bf16: the recurrences' products in bfloat16 "
                    "(fast where the CPU has AMX or AVX512-BF16), states and sums in float32 "
                    f"(default {ModelConfig.precision})")
+    p.add_argument("--impl", choices=IMPLEMENTATIONS, default=None,
+                   help="native: the compiled recurrence (falls back to fused where it cannot be "
+                   "built); fused: the same loops in Python (the tables of sessions 4-6); reference: "
+                   f"plain autograd (slow) (default {ModelConfig.impl})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -144,7 +148,7 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
             "model": old.model.variant, "modalities": ",".join(old.model.modalities),
             "representation": old.model.representation, "loss": old.model.loss,
             "input_norm": old.model.input_norm, "decoder_start": old.model.decoder_start,
-            "precision": old.model.precision})
+            "precision": old.model.precision, "impl": old.model.impl})
     representation = _value(args, "representation", stored)
     loss = _value(args, "loss", stored) or ("ce" if representation == "phonetic" else "mse")
     model = ModelConfig(variant=_value(args, "model", stored),
@@ -152,7 +156,8 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
                         representation=representation, loss=loss,
                         input_norm=_value(args, "input_norm", stored),
                         decoder_start=_value(args, "decoder_start", stored),
-                        precision=_value(args, "precision", stored))
+                        precision=_value(args, "precision", stored),
+                        impl=_value(args, "impl", stored))
     glove = _value(args, "glove", stored)
     config = TrainConfig(corpus=corpus, teacher=bool(_value(args, "teacher", stored)),
                          glove=None if glove is None else str(Path(glove).resolve()),
@@ -173,7 +178,8 @@ def _table_config(args: argparse.Namespace) -> TrainConfig:
     glove = getattr(args, "glove", None)
     model = ModelConfig(input_norm=args.input_norm or TRAIN_DEFAULTS["input_norm"],
                         decoder_start=args.decoder_start or TRAIN_DEFAULTS["decoder_start"],
-                        precision=args.precision or TRAIN_DEFAULTS["precision"])
+                        precision=args.precision or TRAIN_DEFAULTS["precision"],
+                        impl=args.impl or TRAIN_DEFAULTS["impl"])
     return TrainConfig(corpus=str(Path(args.corpus).resolve()), model=model,
                        glove=None if glove is None else str(Path(glove).resolve()),
                        splits=_value(args, "splits", None), seed=_value(args, "seed", None),

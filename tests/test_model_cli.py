@@ -29,13 +29,15 @@ def error_of(capsys, argv) -> str:
 def test_train_resume_and_figures(corpus, tmp_path, capsys):
     run = tmp_path / "run"
     base = ["train", "--corpus", str(corpus), "--splits", "2", "--patience", "5",
-            "--out", str(run), "--no-progress", "--model", "mtrnn", "--modalities", "sm,vi"]
+            "--out", str(run), "--no-progress", "--model", "mtrnn", "--modalities", "sm,vi",
+            "--impl", "fused"]
     assert main(base + ["--epochs", "2"]) == 0
     assert "symbol_accuracy:" in capsys.readouterr().out
     assert main(["train", "--corpus", str(corpus), "--out", str(run), "--resume",
                  "--epochs", "3", "--no-progress"]) == 0
     stored = json.loads((run / "config.json").read_text())
     assert stored["epochs"] == 3 and stored["model"]["modalities"] == ["sm", "vi"]
+    assert stored["model"]["impl"] == "fused"  # the resumed run keeps the stored implementation
     assert json.loads((run / "results.json").read_text())["epochs"] == [3, 3]
     capsys.readouterr()
     assert main(["figures", str(run), "--sample", "3"]) == 0
@@ -120,6 +122,8 @@ def test_bad_input_gives_one_line_and_exit_2(corpus, tmp_path, capsys):
     (["table2", "--jobs", "0"], "--jobs must be at least 1, got 0"),
     (["table1", "--input-norm", "minmax"], "invalid choice: 'minmax'"),
     (["table2", "--ray-address", "auto"], "--ray-address needs --engine ray"),
+    (["train", "--impl", "fused", "--precision", "bf16"], "--precision bf16 needs the compiled recurrence"),
+    (["table1", "--precision", "fp16"], "invalid choice: 'fp16'"),
 ])
 def test_every_bad_number_choice_or_folder_exits_2(corpus, tmp_path, capsys, argv, message):
     out = tmp_path / "run"
