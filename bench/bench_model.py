@@ -46,16 +46,17 @@ def timed(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def interleaved(first, second, repeats: int) -> tuple[float, float]:
-    """Median seconds of two functions timed in turn (so that load changes hit both alike)."""
-    first(), second()
-    a, b = [], []
+def interleaved(*functions, repeats: int) -> list[float]:
+    """Median seconds of each function, timed in turn (so that load changes hit all alike)."""
+    for fn in functions:
+        fn()
+    times: list[list[float]] = [[] for _ in functions]
     for _ in range(repeats):
-        for fn, out in ((first, a), (second, b)):
+        for fn, out in zip(functions, times):
             tic = time.perf_counter()
             fn()
             out.append(time.perf_counter() - tic)
-    return statistics.median(a), statistics.median(b)
+    return [statistics.median(t) for t in times]
 
 
 def make_batch(members: int, steps: int, seed: int = 0):
@@ -213,11 +214,12 @@ def main() -> None:
     print(f"ensemble of {E} members, 1 thread: {ens1:.3f} s per batch-of-batches vs sequential "
           f"{sequential:.3f} s (1 thread) -> throughput {sequential / ens1:.2f}x (target >= 5x)")
     python_loop = GroundingModel(dataclasses.replace(config, impl="fused"), list(range(E)))
-    old, new = interleaved(fused_step(python_loop, se, le, te), fused_step(ensemble, se, le, te),
-                           repeats + 2)
+    bf16 = GroundingModel(dataclasses.replace(config, precision="bf16"), list(range(E)))
+    old, new, low = interleaved(*(fused_step(m, se, le, te) for m in (python_loop, ensemble, bf16)),
+                                repeats=repeats + 2)
     print(f"ensemble of {E} members, 1 thread, interleaved: Python loop (impl fused, session 6) "
           f"{old:.3f} s vs compiled loop (impl {config.impl}) {new:.3f} s per batch-of-batches -> "
-          f"{old / new:.2f}x (target >= 2x)")
+          f"{old / new:.2f}x; with bf16 products {low:.3f} s -> {old / low:.2f}x (target >= 2x)")
     best, best_threads = ens1, 1
     if threads > 1:
         torch.set_num_threads(threads)
