@@ -20,8 +20,8 @@ computed once per forward.
 (``model/native/recurrence.cpp``, built on first use; see ``model.native``): per step one
 batched product and one pass over the states in each direction, and the weight gradient as
 one product per 16 steps. Where it cannot be built, it falls back to ``impl="fused"``, the
-Python loop below, with a warning. ``impl="reference"`` selects the plain per-step autograd loop with the same signature (the
-fallback, and the ground truth the tests compare against).
+Python loop below, with a warning. ``impl="reference"`` selects the plain per-step autograd
+loop with the same signature (the ground truth the tests compare against).
 """
 from __future__ import annotations
 

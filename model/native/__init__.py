@@ -3,9 +3,9 @@
 Built on first use with the machine's C++ compiler (torch.utils.cpp_extension, ninja) into
 ``$NICO_EXTENSIONS_DIR`` (default ``~/.cache/nico_emil_sim/extensions``), in a folder named
 by the source, torch's version and this CPU's instruction-set flags (the code is compiled for
-the CPU it runs on; checkouts with different sources never share a build). :func:`load` returns the module, or None (with the reason in :func:`build_error`)
-where no compiler is found or the build fails; ``model.fused`` then falls back to its Python
-loop.
+the CPU it runs on; checkouts with different sources never share a build). :func:`load`
+returns the module, or None (with the reason in :func:`build_error`) where no compiler is
+found or the build fails; ``model.fused`` then falls back to its Python loop.
 """
 from __future__ import annotations
 
@@ -36,12 +36,12 @@ def _build_dir() -> Path:
     root = Path(os.environ.get("NICO_EXTENSIONS_DIR",
                                Path.home() / ".cache" / "nico_emil_sim" / "extensions"))
     source = hashlib.sha1(_SOURCE.read_bytes()).hexdigest()
-    key = hashlib.sha1(f"{torch.__version__} {sys.version} {_cpu_flags()} {source}".encode()).hexdigest()[:12]
-    return root / f"recurrence-{key}"
+    key = f"{torch.__version__} {sys.version} {_cpu_flags()} {source}"
+    return root / f"recurrence-{hashlib.sha1(key.encode()).hexdigest()[:12]}"
 
 
 def load():
-    """The compiled module (built once per machine and torch version), or None."""
+    """The compiled module (built once per source, torch, Python and CPU), or None."""
     if "module" in _state:
         return _state["module"]
     module = None
@@ -59,7 +59,8 @@ def load():
         module = cpp_extension.load(name="nico_recurrence", sources=[str(_SOURCE)],
                                     extra_cflags=flags, build_directory=str(build), verbose=False)
     except Exception as exc:  # noqa: BLE001 - any build failure means: use the Python loop
-        _state["error"] = f"{type(exc).__name__}: {str(exc).strip().splitlines()[-1] if str(exc).strip() else ''}"
+        lines = str(exc).strip().splitlines()
+        _state["error"] = f"{type(exc).__name__}: {lines[-1] if lines else ''}"
         warnings.warn(f"the compiled recurrence is not available ({_state['error']}); "
                       "training uses the slower Python loop", RuntimeWarning, stacklevel=2)
     _state["module"] = module
