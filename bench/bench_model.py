@@ -11,6 +11,8 @@ Prints, all measured in this run on this machine:
   units over P + 1);
 - the plain loop with a torch.compile'd cell (compile time and per-batch time, or why not);
 - ensemble (10 members as one batched recurrence) versus sequential throughput;
+- the 10-member batch with the Python loop (impl fused), the compiled loop (impl native) and
+  the compiled loop with bf16 products, timed in turn in the same run;
 - the 10-split epoch and the projected wall time of the Table 1 protocol (3 models x 10
   splits, phonetic).
 
