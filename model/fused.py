@@ -76,14 +76,40 @@ def _gather_last(Z: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
     return Z[last, torch.arange(k, device=Z.device)[:, None], torch.arange(b, device=Z.device)[None, :]]
 
 
+def _state_buffers(steps: int, z0: torch.Tensor, pooled: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """Z [steps, K, B, H] and Y [steps + 1, K, B, H]; lent by the workspace when ``pooled``
+    (only gathered states leave the Function, so the buffers can be reused)."""
+    if pooled:
+        return _WORKSPACE.take(steps, z0), _WORKSPACE.take(steps + 1, z0)
+    return z0.new_empty(steps, *z0.shape), z0.new_empty(steps + 1, *z0.shape)
+
+
+def _finish_forward(ctx, x, Z, Y, a, V, z0, last, grad_needed) -> torch.Tensor:
+    """Save what the backward needs (or hand pooled buffers back) and return the output."""
+    if last is None:
+        ctx.save_for_backward(x, Z, Y, a, V, z0, last)
+        return Z
+    out = _gather_last(Z, last)
+    if grad_needed:
+        ctx.save_for_backward(x, Z, Y, a, V, z0, last)
+        ctx.released = False
+    else:
+        _WORKSPACE.give(Z, Y)
+    return out
+
+
+def _saved(ctx) -> tuple:
+    if getattr(ctx, "released", False):
+        raise RuntimeError("the fused recurrence supports one backward per forward "
+                           "(retain_graph is not supported; use impl='reference')")
+    return ctx.saved_tensors
+
+
 class _Recurrence(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed):  # noqa: D102 - see module docstring
         steps, n_in = x.shape[0], x.shape[-1]
-        k, b, h = z0.shape
-        pooled = last is not None  # Z, Y are internal (only gathered states leave): reuse them
-        Z = _WORKSPACE.take(steps, z0) if pooled else z0.new_empty(steps, k, b, h)
-        Y = _WORKSPACE.take(steps + 1, z0) if pooled else z0.new_empty(steps + 1, k, b, h)
+        Z, Y = _state_buffers(steps, z0, last is not None)
         torch.tanh(z0, out=Y[0])
         a3, cb3 = a.unsqueeze(1), cb.unsqueeze(1)
         zs, ys = Z.unbind(0), Y.unbind(0)
@@ -97,23 +123,11 @@ class _Recurrence(torch.autograd.Function):
                 zt[..., :n_in].addcmul_(cx3, xs[t])
             torch.tanh(zt, out=ys[t + 1])
             previous = zt
-        if last is None:
-            ctx.save_for_backward(x, Z, Y, a, V, z0, last)
-            return Z
-        out = _gather_last(Z, last)
-        if grad_needed:
-            ctx.save_for_backward(x, Z, Y, a, V, z0, last)
-            ctx.released = False
-        else:
-            _WORKSPACE.give(Z, Y)
-        return out
+        return _finish_forward(ctx, x, Z, Y, a, V, z0, last, grad_needed)
 
     @staticmethod
     def backward(ctx, grad_out):  # noqa: D102
-        if getattr(ctx, "released", False):
-            raise RuntimeError("the fused recurrence supports one backward per forward "
-                               "(retain_graph is not supported; use impl='reference')")
-        x, Z, Y, a, V, z0, last = ctx.saved_tensors
+        x, Z, Y, a, V, z0, last = _saved(ctx)
         steps, k, b, h = Z.shape
         n_in = x.shape[-1]
         Vt = V.transpose(1, 2).contiguous()
@@ -181,29 +195,14 @@ class _NativeRecurrence(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed, bf16):  # noqa: D102
-        steps = x.shape[0]
         ctx.bf16 = bf16
-        pooled = last is not None
-        Z = _WORKSPACE.take(steps, z0) if pooled else z0.new_empty(steps, *z0.shape)
-        Y = _WORKSPACE.take(steps + 1, z0) if pooled else z0.new_empty(steps + 1, *z0.shape)
+        Z, Y = _state_buffers(x.shape[0], z0, last is not None)
         native.load().forward(x, cx, cb, a, V, z0, Z, Y, bf16)
-        if last is None:
-            ctx.save_for_backward(x, Z, Y, a, V, z0, last)
-            return Z
-        out = _gather_last(Z, last)
-        if grad_needed:
-            ctx.save_for_backward(x, Z, Y, a, V, z0, last)
-            ctx.released = False
-        else:
-            _WORKSPACE.give(Z, Y)
-        return out
+        return _finish_forward(ctx, x, Z, Y, a, V, z0, last, grad_needed)
 
     @staticmethod
     def backward(ctx, grad_out):  # noqa: D102
-        if getattr(ctx, "released", False):
-            raise RuntimeError("the fused recurrence supports one backward per forward "
-                               "(retain_graph is not supported; use impl='reference')")
-        x, Z, Y, a, V, z0, last = ctx.saved_tensors
+        x, Z, Y, a, V, z0, last = _saved(ctx)
         no_last = z0.new_empty(0, dtype=torch.long)
         grad_cx, grad_cb, grad_a, grad_V, grad_z0 = native.load().backward(
             grad_out, x, Z, Y, a, V, z0, no_last if last is None else last, NATIVE_CHUNK, ctx.bf16)

@@ -68,140 +68,139 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
                    const at::Tensor& Y, const at::Tensor& ac, const at::Tensor& Vt,
                    const at::Tensor& z0c, const at::Tensor& last_c, bool all_states, at::Tensor& g,
                    at::Tensor& nxt, at::Tensor& grad_V, at::Tensor& grad_a, at::Tensor& grad_cb,
-                   at::Tensor& grad_cx, at::Tensor& Yc, at::Tensor& Gc, const at::Tensor& Vtb) {
+                   at::Tensor& grad_cx, int64_t chunk, const at::Tensor& Vtb) {
+  const int64_t T = Z.size(0), K = Z.size(1), B = Z.size(2), H = Z.size(3), I = xc.size(3);
   // with bf16 products (Vtb defined), g @ V^T is taken in bfloat16 (AMX where the CPU has it)
   const bool bf16 = Vtb.defined();
+  // y and g of the chunk's steps, [K, chunk * B, H], in float32 or (bf16) bfloat16
+  auto chunk_opts = bf16 ? g.options().dtype(at::kBFloat16) : g.options();
+  auto Yc = at::empty({K, chunk * B, H}, chunk_opts), Gc = at::empty({K, chunk * B, H}, chunk_opts);
   at::Tensor gb, pb;  // bf16(g) and bf16(g @ V^T)
   uint16_t *gbp = nullptr, *pbp = nullptr, *Ycbp = nullptr, *Gcbp = nullptr;
-  at::Tensor Ycb, Gcb;
   if (bf16) {
-    gb = at::empty(g.sizes(), g.options().dtype(at::kBFloat16));
+    gb = at::empty(g.sizes(), chunk_opts);
     pb = at::empty_like(gb);
-    Ycb = at::empty(Yc.sizes(), gb.options());
-    Gcb = at::empty(Gc.sizes(), gb.options());
-    gbp = bf16_ptr(gb), pbp = bf16_ptr(pb), Ycbp = bf16_ptr(Ycb), Gcbp = bf16_ptr(Gcb);
+    gbp = bf16_ptr(gb), pbp = bf16_ptr(pb), Ycbp = bf16_ptr(Yc), Gcbp = bf16_ptr(Gc);
   }
-  const int64_t T = Z.size(0), K = Z.size(1), B = Z.size(2), H = Z.size(3), I = xc.size(3);
-  const int64_t chunk = Yc.size(1) / B;
-    const int64_t* lastp = all_states ? nullptr : last_c.data_ptr<int64_t>();
-    const s_t* gop = go.data_ptr<s_t>();
-    const s_t* Yp = Y.data_ptr<s_t>();
-    const s_t* Zp = Z.data_ptr<s_t>();
-    const s_t* z0p = z0c.data_ptr<s_t>();
-    const s_t* xp = I ? xc.data_ptr<s_t>() : nullptr;
-    const s_t* ap = ac.data_ptr<s_t>();
-    s_t* gAp = grad_a.data_ptr<s_t>();
-    s_t* gCBp = grad_cb.data_ptr<s_t>();
-    s_t* gCXp = grad_cx.data_ptr<s_t>();
-    s_t* Ycp = Yc.data_ptr<s_t>();
-    s_t* Gcp = Gc.data_ptr<s_t>();
-    const int64_t KBH = K * B * H;
-    // the gradient entering state t: all states', or the rows whose last step is t
-    auto inject = [&](s_t* target, int64_t t) {
-      if (all_states) {
-        const s_t* src = gop + t * KBH;
-        for (int64_t i = 0; i < KBH; ++i) target[i] += src[i];
-        return;
-      }
-      for (int64_t kb = 0; kb < K * B; ++kb) {
-        if (lastp[kb] != t) continue;
-        const s_t* src = gop + kb * H;
-        s_t* dst = target + kb * H;
-        for (int64_t h = 0; h < H; ++h) dst[h] += src[h];
-      }
-    };
-    inject(g.data_ptr<s_t>(), T - 1);
-    if constexpr (std::is_same_v<s_t, float>) {
-      if (bf16) to_bf16(gbp, g.data_ptr<float>(), KBH);
+  const int64_t* lastp = all_states ? nullptr : last_c.data_ptr<int64_t>();
+  const s_t* gop = go.data_ptr<s_t>();
+  const s_t* Yp = Y.data_ptr<s_t>();
+  const s_t* Zp = Z.data_ptr<s_t>();
+  const s_t* z0p = z0c.data_ptr<s_t>();
+  const s_t* xp = I ? xc.data_ptr<s_t>() : nullptr;
+  const s_t* ap = ac.data_ptr<s_t>();
+  s_t* gAp = grad_a.data_ptr<s_t>();
+  s_t* gCBp = grad_cb.data_ptr<s_t>();
+  s_t* gCXp = grad_cx.data_ptr<s_t>();
+  s_t* Ycp = bf16 ? nullptr : Yc.data_ptr<s_t>();
+  s_t* Gcp = bf16 ? nullptr : Gc.data_ptr<s_t>();
+  const int64_t KBH = K * B * H;
+  // the gradient entering state t: all states', or the rows whose last step is t
+  auto inject = [&](s_t* target, int64_t t) {
+    if (all_states) {
+      const s_t* src = gop + t * KBH;
+      for (int64_t i = 0; i < KBH; ++i) target[i] += src[i];
+      return;
     }
-    int64_t filled = 0;  // steps held in the chunk buffers (slot = position from the chunk's end)
-    for (int64_t t = T - 1; t >= 0; --t) {
-      const s_t* gp = g.data_ptr<s_t>();
-      const s_t* yt = Yp + t * KBH;  // tanh(z_{t-1}): what V multiplied to make z_t
-      const s_t* zprev = t ? Zp + (t - 1) * KBH : z0p;
-      const s_t* xt = I ? xp + t * K * B * I : nullptr;
-      const int64_t slot = filled;
-      if (chunk == 1) grad_V.baddbmm_(Y[t].transpose(1, 2), g);
-      if (t && bf16) {
-        at::bmm_out(pb, gb, Vtb);
-      } else if (t) {
-        at::bmm_out(nxt, g, Vt);
-      }
-      s_t* np = nxt.data_ptr<s_t>();
-      at::parallel_for(0, K, 1, [&](int64_t k0, int64_t k1) {
-        for (int64_t k = k0; k < k1; ++k) {
-          const s_t* ak = ap + k * H;
-          s_t* gak = gAp + k * H;
-          s_t* gcbk = gCBp + k * H;
-          s_t* gcxk = gCXp + k * I;
-          for (int64_t b = 0; b < B; ++b) {
-            const int64_t row = (k * B + b) * H;
-            const s_t* gr = gp + row;
-            const s_t* yr = yt + row;
-            const s_t* zr = zprev + row;
+    for (int64_t kb = 0; kb < K * B; ++kb) {
+      if (lastp[kb] != t) continue;
+      const s_t* src = gop + kb * H;
+      s_t* dst = target + kb * H;
+      for (int64_t h = 0; h < H; ++h) dst[h] += src[h];
+    }
+  };
+  inject(g.data_ptr<s_t>(), T - 1);
+  if constexpr (std::is_same_v<s_t, float>) {
+    if (bf16) to_bf16(gbp, g.data_ptr<float>(), KBH);
+  }
+  int64_t filled = 0;  // steps held in the chunk buffers (slot = position from the chunk's end)
+  for (int64_t t = T - 1; t >= 0; --t) {
+    const s_t* gp = g.data_ptr<s_t>();
+    const s_t* yt = Yp + t * KBH;  // tanh(z_{t-1}): what V multiplied to make z_t
+    const s_t* zprev = t ? Zp + (t - 1) * KBH : z0p;
+    const s_t* xt = I ? xp + t * K * B * I : nullptr;
+    const int64_t slot = filled;
+    if (chunk == 1) grad_V.baddbmm_(Y[t].transpose(1, 2), g);
+    if (t && bf16) {
+      at::bmm_out(pb, gb, Vtb);
+    } else if (t) {
+      at::bmm_out(nxt, g, Vt);
+    }
+    s_t* np = nxt.data_ptr<s_t>();
+    at::parallel_for(0, K, 1, [&](int64_t k0, int64_t k1) {
+      for (int64_t k = k0; k < k1; ++k) {
+        const s_t* ak = ap + k * H;
+        s_t* gak = gAp + k * H;
+        s_t* gcbk = gCBp + k * H;
+        s_t* gcxk = gCXp + k * I;
+        for (int64_t b = 0; b < B; ++b) {
+          const int64_t row = (k * B + b) * H;
+          const s_t* gr = gp + row;
+          const s_t* yr = yt + row;
+          const s_t* zr = zprev + row;
+#pragma omp simd
+          for (int64_t h = 0; h < H; ++h) {
+            gak[h] += gr[h] * zr[h];
+            gcbk[h] += gr[h];
+          }
+          if (I) {
+            const s_t* xr = xt + (k * B + b) * I;
+#pragma omp simd
+            for (int64_t h = 0; h < I; ++h) gcxk[h] += gr[h] * xr[h];
+          }
+          const int64_t crow = ((k * chunk + slot) * B + b) * H;
+          if constexpr (std::is_same_v<s_t, float>) {
+            if (bf16 && chunk > 1) {
+              to_bf16(Gcbp + crow, gr, H);
+              to_bf16(Ycbp + crow, yr, H);
+            }
+          }
+          if (chunk > 1 && !bf16) {
+            s_t* gc = Gcp + crow;
+            s_t* yc = Ycp + crow;
 #pragma omp simd
             for (int64_t h = 0; h < H; ++h) {
-              gak[h] += gr[h] * zr[h];
-              gcbk[h] += gr[h];
+              gc[h] = gr[h];
+              yc[h] = yr[h];
             }
-            if (I) {
-              const s_t* xr = xt + (k * B + b) * I;
+          }
+          if (t) {
+            s_t* nr = np + row;
+            if (bf16) {
+              const uint16_t* q = pbp + row;
 #pragma omp simd
-              for (int64_t h = 0; h < I; ++h) gcxk[h] += gr[h] * xr[h];
+              for (int64_t h = 0; h < H; ++h)
+                nr[h] = bf16_to_float(q[h]) * (s_t(1) - yr[h] * yr[h]) + ak[h] * gr[h];
+            } else {
+#pragma omp simd
+              for (int64_t h = 0; h < H; ++h)
+                nr[h] = nr[h] * (s_t(1) - yr[h] * yr[h]) + ak[h] * gr[h];
             }
-            const int64_t crow = ((k * chunk + slot) * B + b) * H;
+            // the gradient entering state t - 1 from the output
+            const s_t* src = all_states ? gop + (t - 1) * KBH + row
+                                        : (lastp[k * B + b] == t - 1 ? gop + (k * B + b) * H : nullptr);
+            if (src) {
+#pragma omp simd
+              for (int64_t h = 0; h < H; ++h) nr[h] += src[h];
+            }
             if constexpr (std::is_same_v<s_t, float>) {
-              if (bf16 && chunk > 1) {
-                to_bf16(Gcbp + crow, gr, H);
-                to_bf16(Ycbp + crow, yr, H);
-              }
-            }
-            if (chunk > 1 && !bf16) {
-              s_t* gc = Gcp + crow;
-              s_t* yc = Ycp + crow;
-#pragma omp simd
-              for (int64_t h = 0; h < H; ++h) {
-                gc[h] = gr[h];
-                yc[h] = yr[h];
-              }
-            }
-            if (t) {
-              s_t* nr = np + row;
-              if (bf16) {
-                const uint16_t* q = pbp + row;
-#pragma omp simd
-                for (int64_t h = 0; h < H; ++h)
-                  nr[h] = bf16_to_float(q[h]) * (s_t(1) - yr[h] * yr[h]) + ak[h] * gr[h];
-              } else {
-#pragma omp simd
-                for (int64_t h = 0; h < H; ++h)
-                  nr[h] = nr[h] * (s_t(1) - yr[h] * yr[h]) + ak[h] * gr[h];
-              }
-              // the gradient entering state t - 1 from the output
-              const s_t* src = all_states ? gop + (t - 1) * KBH + row
-                                          : (lastp[k * B + b] == t - 1 ? gop + (k * B + b) * H : nullptr);
-              if (src) {
-#pragma omp simd
-                for (int64_t h = 0; h < H; ++h) nr[h] += src[h];
-              }
-              if constexpr (std::is_same_v<s_t, float>) {
-                if (bf16) to_bf16(gbp + row, nr, H);
-              }
+              if (bf16) to_bf16(gbp + row, nr, H);
             }
           }
         }
-      });
-      ++filled;
-      if (filled == chunk || t == 0) {
-        if (chunk > 1 && bf16)
-          grad_V.add_(at::bmm(Ycb.narrow(1, 0, filled * B).transpose(1, 2), Gcb.narrow(1, 0, filled * B)));
-        else if (chunk > 1)
-          grad_V.baddbmm_(Yc.narrow(1, 0, filled * B).transpose(1, 2), Gc.narrow(1, 0, filled * B));
-        filled = 0;
       }
-      if (t == 0) break;
-      std::swap(g, nxt);
+    });
+    ++filled;
+    if (filled == chunk || t == 0) {
+      if (chunk > 1 && bf16)
+        grad_V.add_(at::bmm(Yc.narrow(1, 0, filled * B).transpose(1, 2), Gc.narrow(1, 0, filled * B)));
+      else if (chunk > 1)
+        grad_V.baddbmm_(Yc.narrow(1, 0, filled * B).transpose(1, 2), Gc.narrow(1, 0, filled * B));
+      filled = 0;
     }
+    if (t == 0) break;
+    std::swap(g, nxt);
+  }
 }
 
 }  // namespace
@@ -263,14 +262,12 @@ std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x
   auto grad_V = at::zeros({K, H, H}, opts), grad_a = at::zeros({K, H}, opts);
   auto grad_cb = at::zeros({K, H}, opts), grad_cx = at::zeros({K, I}, opts);
   const int64_t chunk = std::max<int64_t>(1, std::min<int64_t>(chunk_steps, T));
-  auto Yc = at::empty({K, chunk * B, H}, opts);  // y of the chunk's steps
-  auto Gc = at::empty({K, chunk * B, H}, opts);  // g of the chunk's steps
   TORCH_CHECK(!bf16 || z0.scalar_type() == at::kFloat, "bf16 products need float32 states");
   at::Tensor Vtb;
   if (bf16) Vtb = Vt.to(at::kBFloat16);
   AT_DISPATCH_FLOATING_TYPES(z0.scalar_type(), "recurrence_backward", [&] {
     backward_loop<scalar_t>(go, xc, Z, Y, ac, Vt, z0c, last_c, all_states, g, nxt, grad_V, grad_a,
-                            grad_cb, grad_cx, Yc, Gc, Vtb);
+                            grad_cb, grad_cx, chunk, Vtb);
   });
   // z_0 enters z_1 through the leak and through tanh(z_0) @ V
   auto y0 = Y[0];
