@@ -11,8 +11,10 @@ Prints, all measured in this run on this machine:
   units over P + 1);
 - the plain loop with a torch.compile'd cell (compile time and per-batch time, or why not);
 - ensemble (10 members as one batched recurrence) versus sequential throughput;
-- the 10-member batch with the Python loop (impl fused), the compiled loop (impl native) and
-  the compiled loop with bf16 products, timed in turn in the same run;
+- the 10-member batch with the Python loop (impl fused), the compiled loop with ATen's batched
+  products (session 7), the compiled loop with its own AVX-512 kernels over the rows still
+  running (the default) and with bf16 products, timed in turn in the same run; sequence
+  lengths as in the default corpus (68-100 % of T);
 - the 10-split epoch and the projected wall time of the Table 1 protocol (3 models x 10
   splits, phonetic).
 
@@ -30,6 +32,7 @@ import time
 import torch
 from torch import nn
 
+from model import fused
 from model.config import ModelConfig
 from model.ctrnn import CTRNNStack
 from model.grounding import GroundingModel
@@ -64,7 +67,10 @@ def interleaved(*functions, repeats: int) -> list[float]:
 def make_batch(members: int, steps: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     streams = {m: torch.randn(members, B, steps, d, generator=g) for m, d in DIMS.items()}
-    lengths = torch.full((members, B), steps, dtype=torch.long)
+    # sequence lengths as in the default corpus (504-747 steps of at most 747: 68-100 % of the
+    # longest), the longest row of every member at the full length
+    lengths = torch.randint(int(0.68 * steps), steps + 1, (members, B), generator=g)
+    lengths[:, 0] = steps
     targets = torch.randint(0, 44, (members, B, P), generator=g)
     return streams, lengths, targets
 
@@ -217,11 +223,24 @@ def main() -> None:
           f"{sequential:.3f} s (1 thread) -> throughput {sequential / ens1:.2f}x (target >= 5x)")
     python_loop = GroundingModel(dataclasses.replace(config, impl="fused"), list(range(E)))
     bf16 = GroundingModel(dataclasses.replace(config, precision="bf16"), list(range(E)))
-    old, new, low = interleaved(*(fused_step(m, se, le, te) for m in (python_loop, ensemble, bf16)),
-                                repeats=repeats + 2)
-    print(f"ensemble of {E} members, 1 thread, interleaved: Python loop (impl fused, session 6) "
-          f"{old:.3f} s vs compiled loop (impl {config.impl}) {new:.3f} s per batch-of-batches -> "
-          f"{old / new:.2f}x; with bf16 products {low:.3f} s -> {old / low:.2f}x (target >= 2x)")
+
+    def tiled(flag: bool, step):
+        def run():
+            fused.NATIVE_TILED = flag
+            step()
+        return run
+
+    old, aten, new, low = interleaved(
+        fused_step(python_loop, se, le, te), tiled(False, fused_step(ensemble, se, le, te)),
+        tiled(True, fused_step(ensemble, se, le, te)), tiled(True, fused_step(bf16, se, le, te)),
+        repeats=repeats + 2)
+    fused.NATIVE_TILED = True
+    has_tiled = fused.native_available() and fused.native.load().has_tiled()
+    print(f"ensemble of {E} members, 1 thread, interleaved, lengths {int(le.min())}-{T}: Python loop "
+          f"(impl fused, session 6) {old:.3f} s; compiled with ATen's products (session 7) {aten:.3f} s "
+          f"-> {old / aten:.2f}x; compiled, tiled AVX-512 kernels over the running rows (default"
+          f"{'' if has_tiled else '; not compiled on this CPU'}) {new:.3f} s -> "
+          f"{old / new:.2f}x; bf16 products {low:.3f} s -> {old / low:.2f}x (target >= 2x)")
     best, best_threads = ens1, 1
     if threads > 1:
         torch.set_num_threads(threads)

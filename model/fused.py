@@ -35,6 +35,9 @@ IMPLEMENTATIONS: tuple[str, ...] = ("native", "fused", "reference")
 # gradients and their sums stay float32
 PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 NATIVE_CHUNK = 16  # steps per weight-gradient product in the compiled backward (1: every step)
+# float32 in the compiled loops: register-tiled AVX-512 products over the rows still running, the
+# step's element-wise work in their epilogue (False: ATen's batched products, as in session 7)
+NATIVE_TILED = True
 _CHUNK = 64  # steps of 1 - y^2 computed at a time in the backward (stays in cache)
 
 
@@ -71,9 +74,11 @@ class _Workspace:
 _WORKSPACE = _Workspace()
 
 
-def _gather_last(Z: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+def _gather_last(Z: torch.Tensor, last: torch.Tensor, slot: torch.Tensor | None = None) -> torch.Tensor:
+    """Z[last[k, b], k, b]; with ``slot`` [K, B], row b of network k is held at Z[:, k, slot[k, b]]."""
     k, b = last.shape
-    return Z[last, torch.arange(k, device=Z.device)[:, None], torch.arange(b, device=Z.device)[None, :]]
+    rows = torch.arange(b, device=Z.device)[None, :] if slot is None else slot
+    return Z[last, torch.arange(k, device=Z.device)[:, None], rows]
 
 
 def _state_buffers(steps: int, z0: torch.Tensor, pooled: bool) -> tuple[torch.Tensor, torch.Tensor]:
@@ -84,12 +89,12 @@ def _state_buffers(steps: int, z0: torch.Tensor, pooled: bool) -> tuple[torch.Te
     return z0.new_empty(steps, *z0.shape), z0.new_empty(steps + 1, *z0.shape)
 
 
-def _finish_forward(ctx, x, Z, Y, a, V, z0, last, grad_needed) -> torch.Tensor:
+def _finish_forward(ctx, x, Z, Y, a, V, z0, last, grad_needed, slot=None) -> torch.Tensor:
     """Save what the backward needs (or hand pooled buffers back) and return the output."""
     if last is None:
         ctx.save_for_backward(x, Z, Y, a, V, z0, last)
         return Z
-    out = _gather_last(Z, last)
+    out = _gather_last(Z, last, slot)
     if grad_needed:
         ctx.save_for_backward(x, Z, Y, a, V, z0, last)
         ctx.released = False
@@ -197,15 +202,19 @@ class _NativeRecurrence(torch.autograd.Function):
     def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed, bf16):  # noqa: D102
         ctx.bf16 = bf16
         Z, Y = _state_buffers(x.shape[0], z0, last is not None)
-        native.load().forward(x, cx, cb, a, V, z0, Z, Y, bf16)
-        return _finish_forward(ctx, x, Z, Y, a, V, z0, last, grad_needed)
+        ctx.tiled = NATIVE_TILED
+        no_last = z0.new_empty(0, dtype=torch.long)
+        slot = native.load().forward(x, cx, cb, a, V, z0, no_last if last is None else last, Z, Y,
+                                     bf16, ctx.tiled)
+        return _finish_forward(ctx, x, Z, Y, a, V, z0, last, grad_needed, slot)
 
     @staticmethod
     def backward(ctx, grad_out):  # noqa: D102
         x, Z, Y, a, V, z0, last = _saved(ctx)
         no_last = z0.new_empty(0, dtype=torch.long)
         grad_cx, grad_cb, grad_a, grad_V, grad_z0 = native.load().backward(
-            grad_out, x, Z, Y, a, V, z0, no_last if last is None else last, NATIVE_CHUNK, ctx.bf16)
+            grad_out, x, Z, Y, a, V, z0, no_last if last is None else last, NATIVE_CHUNK, ctx.bf16,
+            ctx.tiled)
         if last is not None:
             ctx.released = True
             _WORKSPACE.give(Z, Y)

@@ -141,10 +141,11 @@ class GroundingModel(nn.Module):
         """Each modality's [E, B, T, d] stream on the IO block: [T, E*M, B, IO_max]."""
         first = streams[self.config.modalities[0]]
         E, B, T, _ = first.shape
-        X = first.new_zeros(T, E, len(self.encoders), B, self.io_width)
+        X = first.new_empty(T, E, len(self.encoders), B, self.io_width)
         for i, m in enumerate(self.encoders):
             x = self._standardise(m, streams[m])
             X[:, :, i, :, :x.shape[-1]] = x.permute(2, 0, 1, 3)
+            X[:, :, i, :, x.shape[-1]:] = 0.0  # a narrower modality's padding (a full fill: 50 MB)
         return X.reshape(T, E * len(self.encoders), B, self.io_width)
 
     def encode(self, streams: dict[str, torch.Tensor], lengths: torch.Tensor,

@@ -158,6 +158,44 @@ def test_without_a_compiler_native_falls_back_to_the_python_loop(monkeypatch):
     assert torch.equal(recurrence(*args, impl="native"), recurrence(*args, impl="fused"))
 
 
+@pytest.mark.parametrize("tiled", [True, False])
+@pytest.mark.parametrize("shape", [(40, 3, 7, 82, 19, True), (30, 2, 30, 147, 0, False),
+                                   (33, 4, 13, 20, 3, True), (9, 2, 3, 5, 2, False), (25, 5, 30, 82, 16, True)])
+def test_float32_compiled_recurrence_matches_float64(tiled, shape, monkeypatch):
+    # the compiled loops in float32 (tiled: the AVX-512 kernels over the rows still running, the
+    # states held in slots ordered by each row's last step), against the float64 reference;
+    # rows ending at different steps check that the rows skipped had no gradient to carry
+    monkeypatch.setattr(fused, "NATIVE_TILED", tiled)
+    T, K, B, H, I, with_last = shape
+    g = torch.Generator().manual_seed(H)
+    x = torch.randn(T, K, B, I, dtype=torch.float64, generator=g) if I else None
+    params = [torch.rand(K, I, dtype=torch.float64, generator=g) if I else None,
+              0.1 * torch.randn(K, H, dtype=torch.float64, generator=g),
+              0.5 + 0.4 * torch.rand(K, H, dtype=torch.float64, generator=g),
+              torch.randn(K, H, H, dtype=torch.float64, generator=g) / H ** 0.5,
+              torch.randn(K, B, H, dtype=torch.float64, generator=g)]
+    last = torch.randint(0, T, (K, B), generator=g) if with_last else None
+    results = []
+    for impl, dtype in (("native", torch.float32), ("reference", torch.float64)):
+        inputs = [p.to(dtype).requires_grad_() if p is not None else None for p in params]
+        out = recurrence(None if x is None else x.to(dtype), *inputs, last, steps=T, impl=impl)
+        weight = torch.randn(out.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+        grads = torch.autograd.grad((out * weight.to(dtype)).sum(), [p for p in inputs if p is not None])
+        results.append([out.detach().double(), *(q.double() for q in grads)])
+    errors = [float((got - want).norm() / want.norm()) for got, want in zip(*results)]
+    assert errors[0] < 1e-5 and max(errors[1:]) < 1e-3, errors
+
+
+def test_compiled_tanh_is_within_a_few_ulp():
+    # y_1 = tanh(z_0) @ I with no leak and no bias: the states' tanh itself
+    x = torch.cat([torch.linspace(-12, 12, 2000), torch.logspace(-8, 0.5, 2000)])
+    H = x.numel()
+    z = recurrence(None, None, torch.zeros(1, H), torch.zeros(1, H), torch.eye(H)[None], x[None, None],
+                   torch.zeros(1, 1, dtype=torch.long), steps=1, impl="native")[0, 0]
+    want = torch.tanh(x.double())
+    assert float(((z.double() - want).abs() / want.abs()).max()) < 5e-7
+
+
 def _bf16_reference(x, cx, cb, a, V, z0, last):
     """The recurrence with each step's product y @ V taken in bfloat16, by autograd."""
     I, (K, B, H) = x.shape[-1], z0.shape
