@@ -34,7 +34,8 @@ from torch import nn
 
 from model.config import ModelConfig
 from model.ctrnn import CTRNNStack
-from model.fused import recurrence
+from model import native
+from model.fused import native_available, recurrence
 
 
 @dataclass
@@ -141,6 +142,11 @@ class GroundingModel(nn.Module):
         """Each modality's [E, B, T, d] stream on the IO block: [T, E*M, B, IO_max]."""
         first = streams[self.config.modalities[0]]
         E, B, T, _ = first.shape
+        if self.config.impl == "native" and native_available() and first.dtype == torch.float32:
+            standard = self.config.input_norm != "none"
+            stats = [[getattr(self, f"input_{kind}_{m}") for m in self.encoders] if standard else []
+                     for kind in ("mean", "scale")]
+            return native.load().encoder_inputs([streams[m] for m in self.encoders], *stats, self.io_width)
         X = first.new_empty(T, E, len(self.encoders), B, self.io_width)
         for i, m in enumerate(self.encoders):
             x = self._standardise(m, streams[m])

@@ -112,3 +112,27 @@ def test_reference_implementation_agrees():
     b.io.pow(2).sum().backward()
     for (name, p), q in zip(fused.named_parameters(), plain.parameters()):
         assert torch.allclose(p.grad, q.grad, rtol=1e-3, atol=1e-5), name
+
+
+@pytest.mark.parametrize("norm", ["standard", "none"])
+@pytest.mark.parametrize("modalities", [("au", "sm", "vi"), ("sm",)])
+def test_compiled_encoder_inputs_are_the_python_path_bit_for_bit(norm, modalities):
+    # the one-pass C++ input block (standardise, time-major, IO padding) against the Python ops
+    model = GroundingModel(ModelConfig(modalities=modalities, input_norm=norm), [0, 1])
+    g = torch.Generator().manual_seed(4)
+    for m in modalities:
+        mean, scale = getattr(model, f"input_mean_{m}"), getattr(model, f"input_scale_{m}")
+        mean.copy_(torch.randn(mean.shape, generator=g))
+        scale.copy_(0.5 + torch.rand(scale.shape, generator=g))
+    streams, _ = batch(2, [9, 4, 7], 9, modalities, seed=2)
+    compiled = model.encoder_inputs(streams)
+    model.config = ModelConfig(modalities=modalities, input_norm=norm, impl="fused")
+    python = model.encoder_inputs(streams)
+    assert compiled.shape == python.shape == (9, 2 * len(modalities), 3, model.io_width)
+    assert torch.equal(compiled, python)
+    m = modalities[-1]  # member 1's last network, row 2, step 5
+    x = streams[m][1, 2, 5]
+    if norm == "standard":
+        x = (x - getattr(model, f"input_mean_{m}")[1]) * getattr(model, f"input_scale_{m}")[1]
+    assert torch.equal(compiled[5, 2 * len(modalities) - 1, 2, :x.numel()], x)
+    assert not compiled[:, 0, :, DIMS[modalities[0]]:].any()  # au's padding to vi's 19 IO units

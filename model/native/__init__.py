@@ -1,4 +1,5 @@
-"""The fused recurrence compiled: ``model/native/recurrence.cpp`` as a torch C++ extension.
+"""The fused recurrence compiled: ``model/native/recurrence.cpp`` (and the encoder input block,
+``inputs.cpp``) as a torch C++ extension.
 
 Built on first use with the machine's C++ compiler (torch.utils.cpp_extension, ninja) into
 ``$NICO_EXTENSIONS_DIR`` (default ``~/.cache/nico_emil_sim/extensions``), in a folder named
@@ -16,7 +17,7 @@ import sys
 import warnings
 from pathlib import Path
 
-_SOURCE = Path(__file__).with_name("recurrence.cpp")
+_SOURCES = (Path(__file__).with_name("recurrence.cpp"), Path(__file__).with_name("inputs.cpp"))
 _state: dict = {}
 
 
@@ -35,7 +36,7 @@ def _build_dir() -> Path:
 
     root = Path(os.environ.get("NICO_EXTENSIONS_DIR",
                                Path.home() / ".cache" / "nico_emil_sim" / "extensions"))
-    source = hashlib.sha1(_SOURCE.read_bytes()).hexdigest()
+    source = hashlib.sha1(b"".join(p.read_bytes() for p in _SOURCES)).hexdigest()
     key = f"{torch.__version__} {sys.version} {_cpu_flags()} {source}"
     return root / f"recurrence-{hashlib.sha1(key.encode()).hexdigest()[:12]}"
 
@@ -56,7 +57,7 @@ def load():
         build = _build_dir()
         build.mkdir(parents=True, exist_ok=True)
         flags = ["-O3", "-march=native", "-fopenmp-simd"]
-        module = cpp_extension.load(name="nico_recurrence", sources=[str(_SOURCE)],
+        module = cpp_extension.load(name="nico_recurrence", sources=[str(p) for p in _SOURCES],
                                     extra_cflags=flags, build_directory=str(build), verbose=False)
     except Exception as exc:  # noqa: BLE001 - any build failure means: use the Python loop
         lines = str(exc).strip().splitlines()

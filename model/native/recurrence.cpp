@@ -625,7 +625,12 @@ std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x
   return {grad_cx, grad_cb, grad_a, grad_V, grad_z0};
 }
 
+// model/native/inputs.cpp
+at::Tensor encoder_inputs(const std::vector<at::Tensor>& streams, const std::vector<at::Tensor>& means,
+                          const std::vector<at::Tensor>& scales, int64_t width);
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  m.def("encoder_inputs", &encoder_inputs, "the encoders' standardised, time-major input block");
   m.def("forward", &forward, "fused CTRNN recurrence, forward");
   m.def("backward", &backward, "fused CTRNN recurrence, backward (BPTT)");
 #if defined(__AVX512F__)
