@@ -126,7 +126,9 @@ def main() -> None:
         settings = plan.settings_record()
         jobs = {(j.object_name, j.action): j for j in plan.jobs() if j.trial == 1}
         cam = CameraSettings(width=plan.width, height=plan.height, renderer=plan.renderer)
+        t = time.perf_counter()
         model = load_fc6_model("random", seed=0, precision=plan.vgg_precision)[0]
+        t_model = time.perf_counter() - t  # a worker's model set-up (torch already imported)
         # warm up librosa and torch so the first sample's figures carry no import/JIT cost
         mfcc_frames(np.zeros((48000, 2), np.float32), wav_file.WAV_SAMPLE_RATE, 10, 0.1)
         fc6_features(model, np.zeros((2, 48, 64, 3), np.uint8), args.vgg_size)
@@ -193,6 +195,7 @@ def main() -> None:
           f"cropping): {1000 * per_frame_vgg:.1f} ms per frame = {1000 * per_frame_vgg / bare:.2f}x a bare torchvision "
           f"VGG16-fc6 forward of the same batch and precision ({bare:.1f} ms); the old way (fp32, contiguous, "
           f"batches of 16): {before:.1f} ms per frame bare")
+    print(f"worker set-up: the VGG16 fc6 model (random weights, {plan.vgg_precision}) built in {t_model:.2f} s")
     print(f"peak memory of this process (= one worker): {peak:.0f} MB")
     per_sample = mean["whole"] + mean["vgg"]
     total = args.corpus_samples * per_sample / args.cores

@@ -19,9 +19,10 @@ import sys
 from collect.layout import SETTINGS_FILE, list_sample_dirs, state_path
 
 
-def finish_corpus(plan, quiet: bool = False, missing: list[str] = ()) -> str | None:
+def finish_corpus(plan, quiet: bool = False, missing: list[str] = (), feed=None) -> str | None:
     """Run the finishing steps of ``plan`` (a CorpusPlan) in order; returns the vision
-    weights description (None without visual features or samples)."""
+    weights description (None without visual features or samples). ``feed``: the run's
+    ``vision_feed.FC6Feed``, the PCA's accumulation done while the samples recorded."""
     from collect.corpus_manifest import write_corpus_manifest
     from collect.language import vocabulary as catalog_vocabulary
     from collect.pack_corpus import pack_corpus
@@ -35,7 +36,8 @@ def finish_corpus(plan, quiet: bool = False, missing: list[str] = ()) -> str | N
         return None
     vision = plan.vision()
     if vision is not None:
-        run_vision_step(corpus, vision, plan.vgg_weights, plan.vgg_precision, workers=plan.workers, progress=say)
+        run_vision_step(corpus, vision, plan.vgg_weights, plan.vgg_precision, workers=plan.workers, progress=say,
+                        feed=feed)
     say("packing the training sets")
     settings = json.loads(state_path(corpus, SETTINGS_FILE).read_text())
     vocab = catalog_vocabulary(settings["objects"], settings["actions"], teacher=True)

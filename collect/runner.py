@@ -13,6 +13,10 @@ workers write into the corpus folder (storage every node sees, checked at the st
 return the result record; everything else (lock, resume, finishing steps, summary) is this
 module's, on the driver.
 
+Jobs are submitted in sample-folder order (action, then number), and with visual features
+this process adds each finished sample's fc6 to the corpus PCA's covariance while the others
+record (``vision_feed``): the vision step then has only the rest of the PCA to do.
+
 Resuming: a sample counts as done when its folder exists (folders appear by an atomic
 rename, complete); leftover temporary folders and files of a killed run are removed, the
 missing samples are recorded and the corpus-level steps redone. Killing the run at any
@@ -29,6 +33,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
+from typing import Callable
 
 from collect import atomic
 from collect.corpus import CorpusPlan, SampleJob, write_settings
@@ -37,6 +42,7 @@ from collect.layout import (
     CORPUS_MANIFEST, RUN_LOCK, EmilFormatError, list_sample_dirs, sample_dir, state_path, timing_path,
 )
 from collect.sample_manifest import read_manifest
+from collect.vision_feed import FC6Feed, folder_key
 
 # --------------------------------------------------------------------------------------
 # Worker side
@@ -167,25 +173,26 @@ def _progress(total: int, initial: int, quiet: bool):
 
 
 def record_samples(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, quiet: bool = False,
-                   ray=None) -> None:
-    """Record `jobs` with plan.workers spawn processes, or as Ray tasks on the connected
-    cluster ``ray`` (the database is written by the finishing steps, from the complete
-    folders)."""
+                   ray=None, on_done: Callable[[SampleJob], None] | None = None) -> None:
+    """Record `jobs` (submitted in the order given) with plan.workers spawn processes, or as
+    Ray tasks on the connected cluster ``ray`` (the database is written by the finishing
+    steps, from the complete folders); ``on_done`` is called with each job whose sample
+    folder is complete."""
     if not jobs:
         return
     t0 = time.perf_counter()
     bar = _progress(summary.planned, summary.already_present, quiet)
     try:
         if ray is None:
-            _record_local(plan, jobs, summary, bar)
+            _record_local(plan, jobs, summary, bar, on_done)
         else:
-            _record_ray(ray, plan, jobs, summary, bar)
+            _record_ray(ray, plan, jobs, summary, bar, on_done)
     finally:
         bar.close()
     summary.sample_wall_s = time.perf_counter() - t0
 
 
-def _record_local(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar) -> None:
+def _record_local(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar, on_done=None) -> None:
     corpus = plan.out
     settings = plan.settings_record()
     workers = max(1, min(plan.workers, len(jobs)))
@@ -210,14 +217,14 @@ def _record_local(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar
                                                                f"run the same command again to resume"))
                     queue, running = [], {}
                     break
-                _finished(corpus, res, summary, bar)
+                _finished(corpus, res, summary, bar, on_done)
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
 
 
-def _record_ray(ray, plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar) -> None:
+def _record_ray(ray, plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar, on_done=None) -> None:
     """One Ray task per sample (1 CPU each, 2 per cluster CPU in flight); a worker that dies
     costs its sample a retry, a sample's own error is its result (reported once)."""
     from collect.ray_engine import TaskLost, cluster_cpus, run_tasks
@@ -228,18 +235,20 @@ def _record_ray(ray, plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, 
         if isinstance(res, TaskLost):
             res = {"id": job.sample_id, "job": job, "ok": False,
                    "error": f"not recorded: {res}; run the same command again to resume"}
-        _finished(plan.out, res, summary, bar)
+        _finished(plan.out, res, summary, bar, on_done)
 
 
 def _init_args(plan: CorpusPlan) -> tuple:
     return (plan.features, plan.vgg_weights, plan.vgg_precision)
 
 
-def _finished(corpus: Path, res: dict, summary: Summary, bar) -> None:
+def _finished(corpus: Path, res: dict, summary: Summary, bar, on_done=None) -> None:
     _handle(corpus, res, summary)
     bar.update(1)
     if res.get("ok"):
         bar.set_postfix_str(f"{res['id']} {res.get('wall_s', 0):.0f}s", refresh=False)
+        if on_done is not None:
+            on_done(res["job"])
 
 
 def _handle(corpus: Path, res: dict, summary: Summary) -> None:
@@ -254,6 +263,18 @@ def _handle(corpus: Path, res: dict, summary: Summary) -> None:
         summary.not_achieved.append((job.sample_id, res["reason"]))
     if res["max_current"] > 1000.0:
         summary.high_current.append((job.sample_id, res["max_current"]))
+
+
+def _vision_feed(plan: CorpusPlan, pending: list[SampleJob]) -> FC6Feed | None:
+    """With visual features and samples to record: the feed that accumulates the corpus
+    PCA's covariance here while they record (the folders already complete are added when the
+    first new one is)."""
+    vision = plan.vision()
+    if vision is None or not pending:
+        return None
+    todo = {folder_key(j.action, j.sample_number) for j in pending}
+    present = {folder_key(d.parent.name, int(d.name)) for d in list_sample_dirs(plan.out)} - todo
+    return FC6Feed(plan.out, vision, present | todo, ready=present)
 
 
 def run_corpus(plan: CorpusPlan, quiet: bool = False, engine: str = "local",
@@ -299,11 +320,14 @@ def _run_locked(plan: CorpusPlan, quiet: bool, t0: float, ray=None) -> Summary:
     (corpus / CORPUS_MANIFEST).unlink(missing_ok=True)  # rewritten when the corpus is complete
     clean_leftovers(corpus)
     jobs = plan.jobs()
-    pending = [j for j in jobs if not _is_done(corpus, j)]
+    # in sample-folder order (action, then number): the order the vision step adds them in
+    pending = sorted((j for j in jobs if not _is_done(corpus, j)), key=lambda j: folder_key(j.action, j.sample_number))
     summary = Summary(planned=len(jobs), already_present=len(jobs) - len(pending))
-    record_samples(plan, pending, summary, quiet, ray)
+    feed = _vision_feed(plan, pending)
+    on_done = (lambda job: feed.offer(job.action, job.sample_number)) if feed is not None else None
+    record_samples(plan, pending, summary, quiet, ray, on_done)
     clean_leftovers(corpus)  # of workers that died mid-sample and were retried
-    finish_corpus(plan, quiet, missing=[sid for sid, _ in summary.failures])
+    finish_corpus(plan, quiet, missing=[sid for sid, _ in summary.failures], feed=feed)
     summary.corpus_samples = len(list_sample_dirs(corpus))
     summary.wall_s = time.perf_counter() - t0
     return summary

@@ -70,18 +70,35 @@ def _torch():
     return torch
 
 
+# torchvision's VGG16 configuration "D": output channels of each 3x3 convolution, "M" a pool
+VGG16_LAYERS = (64, 64, "M", 128, 128, "M", 256, 256, 256, "M", 512, 512, 512, "M", 512, 512, 512, "M")
+_FC6_IN = 512 * 7 * 7
+_FC6_INIT_ROWS = 256  # fc6 weight rows drawn at a time (a multiple of 16 elements: see build_fc6_model)
+
+
 def _fc6_module_class():
     torch = _torch()
+    nn = torch.nn
 
-    class VGG16FC6(torch.nn.Module):
-        """VGG16 conv/pool stack, adaptive avgpool, first dense layer and its ReLU.
-        Parameter names match torchvision's VGG16 (`features.*`, `classifier.0.*`)."""
+    class VGG16FC6(nn.Module):
+        """VGG16 conv/pool stack, adaptive avgpool, first dense layer and its ReLU, laid out
+        as torchvision's ``vgg16`` builds them (``make_layers`` of configuration D): the
+        same modules in the same order, parameter names `features.*`, `classifier.0.*`
+        (built here so that a worker does not import torchvision, ~1.5-2.5 s)."""
 
-        def __init__(self, vgg: torch.nn.Module):
+        def __init__(self):
             super().__init__()
-            self.features = vgg.features
-            self.avgpool = vgg.avgpool
-            self.classifier = torch.nn.Sequential(vgg.classifier[0], torch.nn.ReLU(inplace=True))
+            layers: list[nn.Module] = []
+            channels = 3
+            for v in VGG16_LAYERS:
+                if v == "M":
+                    layers.append(nn.MaxPool2d(kernel_size=2, stride=2))
+                else:
+                    layers += [nn.Conv2d(channels, v, kernel_size=3, padding=1), nn.ReLU(inplace=True)]
+                    channels = v
+            self.features = nn.Sequential(*layers)
+            self.avgpool = nn.AdaptiveAvgPool2d((7, 7))
+            self.classifier = nn.Sequential(nn.Linear(_FC6_IN, 4096), nn.ReLU(inplace=True))
 
         def forward(self, x):
             x = self.avgpool(self.features(x))
@@ -93,17 +110,23 @@ def _fc6_module_class():
 def _fc6_skeleton():
     """The fc6 model with uninitialised weights (built on the meta device: no init cost)."""
     torch = _torch()
-    from torchvision.models import vgg16
 
     with torch.device("meta"):
-        vgg = vgg16(weights=None, init_weights=False)
-    return _fc6_module_class()(vgg).to_empty(device="cpu").eval()
+        model = _fc6_module_class()()
+    return model.to_empty(device="cpu").eval()
 
 
-def build_fc6_model(seed: int = 0):
+def build_fc6_model(seed: int = 0, dtype=None):
     """VGG16 up to fc6 with random weights drawn as torchvision initialises VGG (conv:
     Kaiming normal, fan-out; linear: N(0, 0.01); biases 0) from a generator seeded with
-    `seed` (eval mode; the global torch RNG is not touched)."""
+    `seed` (eval mode; the global torch RNG is not touched).
+
+    ``dtype`` torch.bfloat16: the fc6 weight held in bfloat16, drawn in float32 blocks of
+    rows and rounded block by block: torch's CPU normal_ fills a float32 tensor of >= 16
+    elements with one uniform per element in order (and transforms them 16 at a time), so
+    blocks of a multiple of 16 elements draw the same numbers as the whole, and rounding is
+    per element. The same weights as ``with_precision(build_fc6_model(seed), 'bf16')``,
+    without the 411 MB float32 copy (its pages cost seconds in a fresh worker)."""
     torch = _torch()
     nn = torch.nn
     model = _fc6_skeleton()
@@ -115,9 +138,28 @@ def build_fc6_model(seed: int = 0):
                                         generator=gen)
                 nn.init.zeros_(module.bias)
             elif isinstance(module, nn.Linear):
-                nn.init.normal_(module.weight, 0.0, 0.01, generator=gen)
+                if dtype is None or dtype == torch.float32:
+                    nn.init.normal_(module.weight, 0.0, 0.01, generator=gen)
+                else:
+                    module.weight = nn.Parameter(_normal_rows(module.weight.shape, dtype, gen))
                 nn.init.zeros_(module.bias)
     return model
+
+
+def _normal_rows(shape, dtype, gen):
+    """N(0, 0.01) float32 draws of ``shape`` from ``gen`` (as one normal_ call would draw
+    them) rounded to ``dtype``, drawn _FC6_INIT_ROWS rows at a time."""
+    torch = _torch()
+    rows, cols = int(shape[0]), int(shape[1])
+    if (_FC6_INIT_ROWS * cols) % 16:
+        raise ValueError(f"blocks of {_FC6_INIT_ROWS} x {cols} are not a multiple of 16 elements")
+    out = torch.empty(rows, cols, dtype=dtype)
+    block = torch.empty(min(_FC6_INIT_ROWS, rows), cols)
+    for i in range(0, rows, _FC6_INIT_ROWS):
+        part = block[:min(_FC6_INIT_ROWS, rows - i)]
+        torch.nn.init.normal_(part, 0.0, 0.01, generator=gen)
+        out[i:i + len(part)].copy_(part)
+    return out
 
 
 def imagenet_cache_path() -> Path:
@@ -242,7 +284,7 @@ def load_fc6_model(weights: str = "auto", seed: int = 0, precision: str = "fp32"
                       f"where the network allows, or put torchvision's {cache.name} there",
                       stacklevel=2)
     if resolved == "random":
-        model = build_fc6_model(seed)
+        model = build_fc6_model(seed, dtype=_torch().bfloat16 if precision == "bf16" else None)
     elif resolved == "imagenet":
         cache = imagenet_cache_path()
         model = _load_file(cache if cache.is_file() else download_imagenet_weights(), "imagenet weights")
@@ -308,17 +350,21 @@ def preprocess_frames(frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE) 
 def fc6_features(model, frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE,
                  batch_size: int = DEFAULT_BATCH) -> np.ndarray:
     """fc6 activations float32 [N, 4096] of RGB frames uint8 [N, H, W, 3], computed in
-    batches in the model's precision (its parameters' dtype) and channels-last layout."""
+    batches in the model's precision (its parameters' dtype) and channels-last layout, by
+    ``vgg_fused``'s forward where oneDNN has it (bit for bit the model's own)."""
     torch = _torch()
     if batch_size < 1:
         raise ValueError(f"batch size must be >= 1, got {batch_size}")
+    from collect.vgg_fused import fused_forward
+
     dtype = next(model.parameters()).dtype
     out = []
     with torch.inference_mode():
+        forward = fused_forward(model, input_size, batch_size) or model  # the same numbers, faster
         for i in range(0, len(frames), batch_size):
             x = torch.from_numpy(preprocess_frames(frames[i:i + batch_size], input_size))
             x = x.to(dtype).contiguous(memory_format=torch.channels_last)
-            out.append(model(x).float().numpy())
+            out.append(forward(x).float().numpy())
     return np.concatenate(out) if out else np.zeros((0, FC6_DIM), np.float32)
 
 
@@ -379,13 +425,16 @@ class PCAAccumulator:
 
     Each batch's Gram matrix is BLAS's symmetric rank-k update (``dsyrk``: the upper
     triangle only, half the products of ``x.T @ x``; its result equalled that upper triangle
-    bit for bit on this machine's OpenBLAS); the lower triangle is mirrored once, in `fit`."""
+    bit for bit on this machine's OpenBLAS); the lower triangle is mirrored once, in `fit`.
+    The update is computed into one reused buffer (``beta`` 0: the same arithmetic as a
+    fresh result, without faulting in 128 MiB of new pages per batch) and then added."""
 
     def __init__(self, dim: int):
         self.dim = int(dim)
         self.n = 0
         self._sum = np.zeros(self.dim)
         self._gram = np.zeros((self.dim, self.dim), order="F")  # the layout dsyrk returns
+        self._batch_gram: np.ndarray | None = None  # dsyrk's output buffer; below the diagonal stays 0
         self._shift: np.ndarray | None = None  # first row: centring shift for stability
 
     def update(self, x: np.ndarray) -> None:
@@ -399,14 +448,40 @@ class PCAAccumulator:
         xc = x - self._shift
         self.n += len(x)
         self._sum += xc.sum(axis=0)
-        self._gram += dsyrk(1.0, xc, trans=1)  # upper triangle of xc.T @ xc; below it stays 0
+        if self._batch_gram is None:
+            self._batch_gram = np.zeros((self.dim, self.dim), order="F")
+        # upper triangle of xc.T @ xc, overwritten in place (beta 0); below it stays 0
+        batch = dsyrk(1.0, xc, beta=0.0, c=self._batch_gram, trans=1, overwrite_c=1)
+        if batch is not self._batch_gram:  # scipy returns its own copy only for an unusable buffer
+            self._batch_gram = batch
+        self._gram += batch
+
+    def _covariance(self, mean_c: np.ndarray, block: int = 256) -> np.ndarray:
+        """The covariance, C-ordered, element for element what
+        ``g = triu(G) + triu(G, 1).T; c = (g - n * outer(m, m)) / (n - 1); (c + c.T) / 2``
+        gives, in one buffer (the update's, handed over) and passes over row blocks instead
+        of nine 128 MiB temporaries: G's lower triangle is 0 and no entry is -0 (sums from
+        +0), so ``G + G.T`` off the diagonal and ``G_ii + 0`` on it are the mirrored Gram;
+        ``n * (m_i m_j)`` is symmetric, so c is exactly symmetric and (c + c.T) / 2 = c."""
+        d = self.dim
+        buf, self._batch_gram = self._batch_gram, None  # the next update starts a zeroed one
+        cov = buf.T if buf is not None else np.empty((d, d))  # .T of the F-ordered buffer: C order
+        gram = self._gram
+        np.add(gram, gram.T, out=cov)
+        cov[np.diag_indices(d)] = np.diagonal(gram) + 0.0
+        scale = max(self.n - 1, 1)
+        for i in range(0, d, block):
+            rows = cov[i:i + block]
+            outer = np.multiply.outer(mean_c[i:i + block], mean_c)
+            outer *= self.n
+            rows -= outer
+            rows /= scale
+        return cov
 
     def fit(self, n_components: int = VI_DIM) -> PCA:
         _check_k(n_components, self.n, self.dim)
         mean_c = self._sum / self.n
-        gram = np.triu(self._gram) + np.triu(self._gram, 1).T
-        cov = (gram - self.n * np.outer(mean_c, mean_c)) / max(self.n - 1, 1)
-        cov = (cov + cov.T) / 2
+        cov = self._covariance(mean_c)
         if self.dim > _DENSE_EIGH_MAX_DIM and n_components < self.dim - 1:
             from scipy.sparse.linalg import eigsh
 

@@ -87,19 +87,20 @@ def compute_missing_fc6(corpus: Path, dirs: list[Path], vision: VisionSettings, 
 
 
 def vision_step(corpus: Path | str, model_loader: Callable, vision: VisionSettings, workers: int = 1,
-                progress: Callable[[str], None] | None = None) -> None:
-    """PCA of the corpus's fc6 features and `vi` in every sample (see the module docstring)."""
+                progress: Callable[[str], None] | None = None, feed=None) -> None:
+    """PCA of the corpus's fc6 features and `vi` in every sample (see the module docstring).
+    ``feed`` (a ``vision_feed.FC6Feed`` of this run) holds the accumulation of the leading
+    folders already; the rest are added here, in the same order."""
     from collect.vision_features import FC6_DIM, VI_DIM, PCAAccumulator, save_pca
 
     corpus = Path(corpus)
     dirs = list_sample_dirs(corpus)
     compute_missing_fc6(corpus, dirs, vision, model_loader, workers, progress)
-    acc = PCAAccumulator(FC6_DIM)
-    paths = []
-    for d in dirs:
-        path = fc6_cache_path(corpus, vision, d.parent.name, int(d.name))
+    start = feed.fed_prefix(dirs, vision) if feed is not None else 0
+    acc = feed.accumulator if start else PCAAccumulator(FC6_DIM)
+    paths = [fc6_cache_path(corpus, vision, d.parent.name, int(d.name)) for d in dirs]
+    for path in paths[start:]:
         acc.update(np.load(path))
-        paths.append(path)
     pca = acc.fit(min(VI_DIM, acc.n))
     for d, path in zip(dirs, paths):
         vi = pca.transform(np.load(path))
@@ -150,13 +151,14 @@ class FC6Loader:
 
 
 def run_vision_step(corpus: Path, vision: VisionSettings, weights: str, precision: str, workers: int = 1,
-                    progress: Callable[[str], None] | None = None) -> None:
-    """The vision step unless its result is up to date (``.collect/vision.json``)."""
+                    progress: Callable[[str], None] | None = None, feed=None) -> None:
+    """The vision step unless its result is up to date (``.collect/vision.json``); ``feed``:
+    as in ``vision_step``."""
     dirs = list_sample_dirs(corpus)
     if _vision_up_to_date(corpus, _vision_state(dirs, vision)):
         return
     if progress:
         progress(f"vision: PCA of VGG16 fc6 ({vision.view} view, {vision.size} px, {vision.precision}) "
                  f"over {len(dirs)} samples")
-    vision_step(corpus, FC6Loader(weights, precision), vision, workers=workers, progress=progress)
+    vision_step(corpus, FC6Loader(weights, precision), vision, workers=workers, progress=progress, feed=feed)
     atomic.write_text(state_path(corpus, VISION_STATE), json.dumps(_vision_state(dirs, vision)))

@@ -160,6 +160,67 @@ def test_imagenet_weights_load_from_the_cache_or_a_download_and_auto_never_downl
         vf.load_fc6_model("imagenet")
 
 
+def _state_bits(model) -> dict:
+    return {k: (v.dtype, tuple(v.shape), v.contiguous().view(-1).view(torch.uint8).numpy().tobytes())
+            for k, v in model.state_dict().items()}
+
+
+def test_fc6_model_is_laid_out_and_drawn_as_from_torchvisions_vgg16(model):
+    """The model is built without torchvision; its modules and its seeded weights are those of
+    the torchvision-built model that the corpora were recorded with."""
+    from torchvision.models import vgg16
+
+    nn = torch.nn
+    with torch.device("meta"):
+        tv = vgg16(weights=None, init_weights=False)
+    assert repr(model.features) == repr(tv.features) and repr(model.avgpool) == repr(tv.avgpool)
+    assert repr(model.classifier[0]) == repr(tv.classifier[0])
+    ref = vf._fc6_module_class()().to_empty(device="cpu")  # the old draw, on torchvision's modules
+    ref.features, ref.avgpool = tv.features.to_empty(device="cpu"), tv.avgpool
+    ref.classifier[0] = tv.classifier[0].to_empty(device="cpu")
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for m in ref.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu", generator=gen)
+                nn.init.zeros_(m.bias)
+            elif isinstance(m, nn.Linear):
+                nn.init.normal_(m.weight, 0.0, 0.01, generator=gen)
+                nn.init.zeros_(m.bias)
+    assert _state_bits(model) == _state_bits(ref)
+
+
+def test_bf16_random_weights_are_the_rounded_fp32_ones(model):
+    drawn = vf.build_fc6_model(seed=0, dtype=torch.bfloat16)  # fc6 drawn in blocks of rows
+    assert drawn.classifier[0].weight.dtype == torch.bfloat16
+    assert _state_bits(vf.with_precision(drawn, "bf16")) == _state_bits(vf.with_precision(model, "bf16"))
+    assert _state_bits(vf.load_fc6_model("random", 0, "bf16")[0]) == _state_bits(vf.with_precision(model, "bf16"))
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_fused_forward_gives_the_models_own_bits(model, precision):
+    from collect import vgg_fused
+
+    if not vgg_fused.available():
+        pytest.skip("this torch has no oneDNN fused operators")
+    net = model if precision == "fp32" else vf.with_precision(vf.build_fc6_model(seed=0), "bf16")
+    dtype = next(net.parameters()).dtype
+    forward = vgg_fused.fused_forward(net, SIZE, 4)
+    assert forward is not None and vgg_fused.fused_forward(net, SIZE, 4) is forward  # built once
+    x = torch.from_numpy(vf.preprocess_frames(frames(7, seed=3), SIZE)).to(dtype)
+    with torch.inference_mode():
+        for batch in (x[:4], x[4:]):  # a full and a shorter last batch
+            batch = batch.contiguous(memory_format=torch.channels_last)
+            want, got = net(batch), forward(batch)
+            assert got.dtype == want.dtype and got.shape == want.shape
+            assert torch.equal(got.float().view(torch.int32), want.float().view(torch.int32))
+    fused = vf.fc6_features(net, frames(7, seed=3), SIZE, batch_size=4)
+    with torch.inference_mode():
+        eager = np.concatenate([net(x[i:i + 4].contiguous(memory_format=torch.channels_last)).float().numpy()
+                                for i in (0, 4)])
+    assert fused.tobytes() == eager.tobytes()
+
+
 def test_bf16_features_stay_close_to_fp32(model):
     x = frames(6, seed=2)
     fp32 = vf.fc6_features(model, x, SIZE)
@@ -218,6 +279,32 @@ def test_streaming_pca_matches_in_memory_pca(d):
     np.testing.assert_allclose(a.mean, b.mean, atol=1e-9)
     np.testing.assert_allclose(a.components, b.components, atol=1e-6)
     np.testing.assert_allclose(a.explained_variance, b.explained_variance, rtol=1e-6)
+
+
+def test_streaming_covariance_is_bit_for_bit_the_textbook_formula():
+    """The accumulator's in-place update and covariance are the plain formulas' numbers:
+    per batch a fresh dsyrk added to the Gram, cov = (triu(G) + triu(G, 1).T - n m m^T) / (n - 1),
+    symmetrised."""
+    from scipy.linalg.blas import dsyrk
+
+    d = 40
+    x, _ = low_rank_data(n=90, d=d, seed=2)
+    acc = vf.PCAAccumulator(d)
+    gram = np.zeros((d, d), order="F")
+    shift = x[0].copy()
+    for chunk in np.array_split(x, 6):
+        acc.update(chunk)
+        gram += dsyrk(1.0, chunk - shift, trans=1)
+    assert acc._gram.tobytes(order="A") == gram.tobytes(order="A")
+    mean_c = acc._sum / acc.n
+    g = np.triu(gram) + np.triu(gram, 1).T
+    cov = (g - acc.n * np.outer(mean_c, mean_c)) / (acc.n - 1)
+    cov = (cov + cov.T) / 2
+    got = acc._covariance(mean_c, block=7)
+    assert got.flags["C_CONTIGUOUS"] and got.tobytes() == cov.tobytes()
+    acc.update(x[:5])  # the buffer handed to the covariance is not reused
+    gram += dsyrk(1.0, x[:5] - shift, trans=1)
+    assert acc._gram.tobytes(order="A") == gram.tobytes(order="A")
 
 
 def test_pca_rejects_impossible_requests():
