@@ -9,6 +9,11 @@
 // y and g into chunk buffers; every chunk of steps (model.fused.NATIVE_CHUNK, 16) the weight
 // gradient is one product [H, chunk*B] x [chunk*B, H] per network instead of one per step with
 // a contraction of only B.
+//
+// In float32 on a CPU with AVX-512 (namespace fast, the default) the products are this file's
+// own register-tiled kernels instead, computing only the rows whose sequence is still running,
+// with the element-wise step (and the forward's tanh) in their epilogue; the loops above serve
+// float64, bfloat16 products and other CPUs.
 #include <torch/extension.h>
 #include <ATen/Parallel.h>
 
@@ -331,32 +336,28 @@ inline void tanh_n(float* out, const float* in, int64_t n) {
   }
 }
 
-// out rows (the listed rows of a [B, H] slab) = epi(the listed rows of A [B, H] times M [H, H])
+// epi(i, column, acc, mask) of the first n rows of A [., H] times M [H, H] (row-major slabs)
 template <class Epi>
-void listed_rows_times(const float* A, const float* Mx, int64_t H, const int64_t* rows, int64_t n,
-                       const Epi& epi) {
+void rows_times(const float* A, const float* Mx, int64_t H, int64_t n, const Epi& epi) {
   for_tiles(n, H, [&](auto rc, auto nvc, int64_t m0, int64_t n0, __mmask16 last) {
     constexpr int R = decltype(rc)::value, NV = decltype(nvc)::value;
-    struct { const float* p[R]; } arow;  // held by value: the loop keeps them in registers
-    for (int r = 0; r < R; ++r) arow.p[r] = A + rows[m0 + r] * H;
-    const float* mcol = Mx + n0;
-    tile<R, NV>([=](int r, int64_t p) NICO_INLINE { return arow.p[r][p]; },
+    const float *arow = A + m0 * H, *mcol = Mx + n0;
+    tile<R, NV>([=](int r, int64_t p) NICO_INLINE { return arow[r * H + p]; },
                 [=](int64_t p) NICO_INLINE { return mcol + p * H; }, H, last,
                 [](int r, int v, __mmask16 m) { return zero_init(r, v, m); },
-                [&](int r, int v, __m512 acc, __mmask16 m) NICO_INLINE { epi(rows[m0 + r], n0 + 16 * v, acc, m); });
+                [&](int r, int v, __m512 acc, __mmask16 m) NICO_INLINE { epi(m0 + r, n0 + 16 * v, acc, m); });
   });
 }
 
-// C [H, H] += sum over the listed rows b of Y[b]^T G[b] (Y, G [B, H] slabs)
-void listed_outer_add(float* C, const float* Y, const float* G, int64_t H, const int64_t* rows,
-                      int64_t n) {
+// C [H, H] += sum over the first n rows i of Y[i]^T G[i] (Y, G [., H] slabs)
+void outer_add(float* C, const float* Y, const float* G, int64_t H, int64_t n) {
   if (n == 0) return;
   for_tiles(H, H, [&](auto rc, auto nvc, int64_t m0, int64_t n0, __mmask16 last) {
     constexpr int R = decltype(rc)::value, NV = decltype(nvc)::value;
     float* c = C + m0 * H + n0;
     const float *ycol = Y + m0, *gcol = G + n0;
-    tile<R, NV>([=](int r, int64_t i) NICO_INLINE { return ycol[rows[i] * H + r]; },
-                [=](int64_t i) NICO_INLINE { return gcol + rows[i] * H; }, n, last,
+    tile<R, NV>([=](int r, int64_t i) NICO_INLINE { return ycol[i * H + r]; },
+                [=](int64_t i) NICO_INLINE { return gcol + i * H; }, n, last,
                 [&](int r, int v, __mmask16 m) NICO_INLINE { return _mm512_maskz_loadu_ps(m, c + r * H + 16 * v); },
                 [&](int r, int v, __m512 acc, __mmask16 m) NICO_INLINE { _mm512_mask_storeu_ps(c + r * H + 16 * v, m, acc); });
   });
@@ -425,8 +426,6 @@ void forward_loop(const at::Tensor& xc, const at::Tensor& cxc, const at::Tensor&
   std::vector<float> z0s(KBH);
   sl.permute(z0s.data(), z0c.data_ptr<float>(), H, false);
   tanh_n(Yp, z0s.data(), KBH);
-  std::vector<int64_t> ident(B);
-  for (int64_t i = 0; i < B; ++i) ident[i] = i;
   for (int64_t t = 0; t < T; ++t) {
     float* zt = Zp + t * KBH;
     const float* yt = Yp + t * KBH;
@@ -438,8 +437,8 @@ void forward_loop(const at::Tensor& xc, const at::Tensor& cxc, const at::Tensor&
         const float *ak = a + k * H, *cbk = cb + k * H, *cxk = cx + k * I;
         const int64_t off = k * B * H;
         const int64_t* rows = sl.rows(k);
-        listed_rows_times(yt + off, V + k * H * H, H, ident.data(), sl.running(k, t),
-                          [&](int64_t i, int64_t col, __m512 acc, __mmask16 m) NICO_INLINE {
+        rows_times(yt + off, V + k * H * H, H, sl.running(k, t),
+                   [&](int64_t i, int64_t col, __m512 acc, __mmask16 m) NICO_INLINE {
           const int64_t at = off + i * H + col;
           __m512 z = _mm512_add_ps(acc, _mm512_maskz_loadu_ps(m, cbk + col));
           z = _mm512_fmadd_ps(_mm512_maskz_loadu_ps(m, ak + col), _mm512_maskz_loadu_ps(m, prev + at), z);
@@ -468,8 +467,6 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
   const float* Vtp = Vt.data_ptr<float>();
   float *gVp = grad_V.data_ptr<float>(), *gAp = grad_a.data_ptr<float>();
   float *gCBp = grad_cb.data_ptr<float>(), *gCXp = grad_cx.data_ptr<float>();
-  std::vector<int64_t> ident(B);
-  for (int64_t i = 0; i < B; ++i) ident[i] = i;
   // the output gradient entering slot i at step t (all states: every slot at every step, the
   // slots being the rows; else once, at the slot's last step)
   auto source = [&](int64_t k, int64_t i, int64_t t) {
@@ -504,10 +501,10 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
             for (int64_t h = 0; h < I; ++h) gcxk[h] += gr[h] * xr[h];
           }
         }
-        listed_outer_add(gVp + k * H * H, yt + off, gp + off, H, ident.data(), n);
+        outer_add(gVp + k * H * H, yt + off, gp + off, H, n);
         if (t == 0) continue;
-        listed_rows_times(gp + off, Vtp + k * H * H, H, ident.data(), n,
-                          [&](int64_t i, int64_t col, __m512 acc, __mmask16 m) NICO_INLINE {
+        rows_times(gp + off, Vtp + k * H * H, H, n,
+                   [&](int64_t i, int64_t col, __m512 acc, __mmask16 m) NICO_INLINE {
           const int64_t at = off + i * H + col;
           const __m512 y = _mm512_maskz_loadu_ps(m, yt + at);
           const __m512 d = _mm512_fnmadd_ps(y, y, _mm512_set1_ps(1.0f));  // 1 - y^2
