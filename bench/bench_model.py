@@ -32,7 +32,7 @@ import time
 import torch
 from torch import nn
 
-from model import fused
+from model import fused as fused_recurrence
 from model.config import ModelConfig
 from model.ctrnn import CTRNNStack
 from model.grounding import GroundingModel
@@ -226,7 +226,7 @@ def main() -> None:
 
     def tiled(flag: bool, step):
         def run():
-            fused.NATIVE_TILED = flag
+            fused_recurrence.NATIVE_TILED = flag
             step()
         return run
 
@@ -234,8 +234,8 @@ def main() -> None:
         fused_step(python_loop, se, le, te), tiled(False, fused_step(ensemble, se, le, te)),
         tiled(True, fused_step(ensemble, se, le, te)), tiled(True, fused_step(bf16, se, le, te)),
         repeats=repeats + 2)
-    fused.NATIVE_TILED = True
-    has_tiled = fused.native_available() and fused.native.load().has_tiled()
+    fused_recurrence.NATIVE_TILED = True
+    has_tiled = fused_recurrence.native_available() and fused_recurrence.native.load().has_tiled()
     print(f"ensemble of {E} members, 1 thread, interleaved, lengths {int(le.min())}-{T}: Python loop "
           f"(impl fused, session 6) {old:.3f} s; compiled with ATen's products (session 7) {aten:.3f} s "
           f"-> {old / aten:.2f}x; compiled, tiled AVX-512 kernels over the running rows (default"
