@@ -17,9 +17,12 @@ states. Nothing inside the loop recomputes timescales: ``a``, ``cx``, ``cb`` and
 computed once per forward.
 
 ``impl="native"`` (the models' default) runs the same loops compiled
-(``model/native/recurrence.cpp``, built on first use; see ``model.native``): per step one
-batched product and one pass over the states in each direction, and the weight gradient as
-one product per 16 steps. Where it cannot be built, it falls back to ``impl="fused"``, the
+(``model/native/recurrence.cpp``, built on first use; see ``model.native``). In float32 on a
+CPU with AVX-512 (``NATIVE_TILED``) its products are register-tiled kernels of its own over
+the rows whose sequence is still running (the states kept in slots ordered by each row's
+last step, so that the gathered output maps rows to slots), with the element-wise step in
+their epilogue; otherwise per step one ATen batched product and one pass over the states in
+each direction, and the weight gradient as one product per 16 steps. Where it cannot be built, it falls back to ``impl="fused"``, the
 Python loop below, with a warning. ``impl="reference"`` selects the plain per-step autograd
 loop with the same signature (the ground truth the tests compare against).
 """
