@@ -19,6 +19,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <optional>
 #include <type_traits>
 #include <vector>
 
@@ -597,20 +598,15 @@ std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x
   at::Tensor Vtb;
   if (bf16) Vtb = Vt.to(at::kBFloat16);
 #if defined(__AVX512F__)
+  std::optional<fast::Slots> slots;  // the tiled path: g and Y[0] end in slot order
   if (tiled && !bf16 && z0.scalar_type() == at::kFloat) {
     nxt.zero_();
-    fast::Slots sl(last_c, all_states, K, B);
+    slots.emplace(last_c, all_states, K, B);
     auto z0s = at::empty_like(z0c);
-    sl.permute(z0s.data_ptr<float>(), z0c.data_ptr<float>(), H, false);
-    fast::backward_loop(go, xc, Z, Y, ac, Vt, z0s.data_ptr<float>(), sl, all_states, g, nxt, grad_V,
-                        grad_a, grad_cb, grad_cx);
-    // z_0 enters z_1 through the leak and through tanh(z_0) @ V; back from slots to rows
-    auto y0 = Y[0];
-    auto slots = ac.unsqueeze(1) * g + (1 - y0 * y0) * at::bmm(g, Vt);
-    auto grad_z0 = at::empty_like(slots);
-    sl.permute(grad_z0.data_ptr<float>(), slots.data_ptr<float>(), H, true);
-    return {grad_cx, grad_cb, grad_a, grad_V, grad_z0};
-  }
+    slots->permute(z0s.data_ptr<float>(), z0c.data_ptr<float>(), H, false);
+    fast::backward_loop(go, xc, Z, Y, ac, Vt, z0s.data_ptr<float>(), *slots, all_states, g, nxt,
+                        grad_V, grad_a, grad_cb, grad_cx);
+  } else
 #endif
   AT_DISPATCH_FLOATING_TYPES(z0.scalar_type(), "recurrence_backward", [&] {
     backward_loop<scalar_t>(go, xc, Z, Y, ac, Vt, z0c, last_c, all_states, g, nxt, grad_V, grad_a,
@@ -619,6 +615,13 @@ std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x
   // z_0 enters z_1 through the leak and through tanh(z_0) @ V
   auto y0 = Y[0];
   auto grad_z0 = ac.unsqueeze(1) * g + (1 - y0 * y0) * at::bmm(g, Vt);
+#if defined(__AVX512F__)
+  if (slots) {  // back from slots to rows
+    auto rows = at::empty_like(grad_z0);
+    slots->permute(rows.data_ptr<float>(), grad_z0.data_ptr<float>(), H, true);
+    grad_z0 = rows;
+  }
+#endif
   return {grad_cx, grad_cb, grad_a, grad_V, grad_z0};
 }
 
