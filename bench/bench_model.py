@@ -13,10 +13,12 @@ Prints, all measured in this run on this machine:
 - ensemble (10 members as one batched recurrence) versus sequential throughput;
 - the 10-member batch with the Python loop (impl fused), the compiled loop with ATen's batched
   products (session 7), the compiled loop with its own AVX-512 kernels over the rows still
-  running (the default) and with bf16 products, timed in turn in the same run; sequence
+  running (the default), and ``--precision bf16`` with ATen's bfloat16 products (session 7)
+  and with AMX tile products over the running rows, timed in turn in the same run; sequence
   lengths as in the default corpus (68-100 % of T);
 - the 10-split epoch and the projected wall time of the Table 1 protocol (3 models x 10
-  splits, phonetic).
+  splits, phonetic), in float32 and in bf16 (the bf16 batch scaled to the best thread count
+  by the 1-thread ratio).
 
 Single-model figures use one thread (a small recurrence does not scale across threads and
 spin-waits on a busy core); the ensemble is measured on one thread and on ``--threads``
@@ -230,17 +232,20 @@ def main() -> None:
             step()
         return run
 
-    old, aten, new, low = interleaved(
+    old, aten, new, aten_bf16, low = interleaved(
         fused_step(python_loop, se, le, te), tiled(False, fused_step(ensemble, se, le, te)),
-        tiled(True, fused_step(ensemble, se, le, te)), tiled(True, fused_step(bf16, se, le, te)),
-        repeats=repeats + 2)
+        tiled(True, fused_step(ensemble, se, le, te)), tiled(False, fused_step(bf16, se, le, te)),
+        tiled(True, fused_step(bf16, se, le, te)), repeats=repeats + 2)
     fused_recurrence.NATIVE_TILED = True
-    has_tiled = fused_recurrence.native_available() and fused_recurrence.native.load().has_tiled()
+    compiled = fused_recurrence.native.load() if fused_recurrence.native_available() else None
+    has_tiled, has_amx = bool(compiled and compiled.has_tiled()), bool(compiled and compiled.has_amx())
     print(f"ensemble of {E} members, 1 thread, interleaved, lengths {int(le.min())}-{T}: Python loop "
           f"(impl fused, session 6) {old:.3f} s; compiled with ATen's products (session 7) {aten:.3f} s "
           f"-> {old / aten:.2f}x; compiled, tiled AVX-512 kernels over the running rows (default"
-          f"{'' if has_tiled else '; not compiled on this CPU'}) {new:.3f} s -> "
-          f"{old / new:.2f}x; bf16 products {low:.3f} s -> {old / low:.2f}x (target >= 2x)")
+          f"{'' if has_tiled else '; not compiled on this CPU'}) {new:.3f} s -> {old / new:.2f}x")
+    print(f"  --precision bf16: ATen's bfloat16 products over all rows (session 7) {aten_bf16:.3f} s -> "
+          f"{old / aten_bf16:.2f}x; AMX tile products over the running rows"
+          f"{'' if has_amx else ' (no AMX here: ATen again)'} {low:.3f} s -> {old / low:.2f}x (target >= 2x)")
     best, best_threads = ens1, 1
     if threads > 1:
         torch.set_num_threads(threads)
@@ -255,12 +260,14 @@ def main() -> None:
           f"GFLOP/s achieved ({best_threads} thread{'s' if best_threads > 1 else ''})")
     with torch.no_grad():
         forward_only = timed(lambda: ensemble(se, le, P), 1)
-    epoch = epoch_seconds(best, forward_only)
-    print(f"  the 10-split epoch (180 train + 30 validation pairs per split at T={T}): {epoch:.2f} s")
-    for epochs in (500, 5000):
-        hours = 3 * epochs * epoch / 3600
-        print(f"projected Table 1 (3 models x 10 splits, phonetic, 240 pairs, T={T}), {epochs} "
-              f"epochs without early stopping: {hours:.2f} h ({best_threads} thread(s))")
+        forward_bf16 = timed(lambda: bf16(se, le, P), 1)
+    for name, batch_s, fwd_s in (("fp32", best, forward_only), ("bf16", low * best / new, forward_bf16)):
+        epoch = epoch_seconds(batch_s, fwd_s)
+        print(f"  {name}: the 10-split epoch (180 train + 30 validation pairs per split at T={T}): {epoch:.2f} s")
+        for epochs in (500, 5000):
+            hours = 3 * epochs * epoch / 3600
+            print(f"  {name}: projected Table 1 (3 models x 10 splits, phonetic, 240 pairs, T={T}), {epochs} "
+                  f"epochs without early stopping: {hours:.2f} h ({best_threads} thread(s))")
 
 
 def epoch_seconds(batch_s: float, forward_only_s: float, n_train: int = 180, n_val: int = 30) -> float:

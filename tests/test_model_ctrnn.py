@@ -196,26 +196,38 @@ def test_compiled_tanh_is_within_a_few_ulp():
     assert float(((z.double() - want).abs() / want.abs()).max()) < 5e-7
 
 
-def _bf16_reference(x, cx, cb, a, V, z0, last):
-    """The recurrence with each step's product y @ V taken in bfloat16, by autograd."""
+def _bf16_reference(x, cx, cb, a, V, z0, last, float_sums):
+    """The recurrence with each step's product y @ V taken in bfloat16, by autograd: y and V
+    rounded to bfloat16, their products summed in float32 (float_sums: the tile products) or
+    the sums rounded to bfloat16 too (ATen's bfloat16 bmm)."""
     I, (K, B, H) = x.shape[-1], z0.shape
     z, states = z0, []
     for t in range(x.shape[0]):
         drive = torch.cat([cb[:, None, :I] + cx[:, None] * x[t], cb[:, None, I:].expand(K, B, H - I)], -1)
-        z = torch.bmm(torch.tanh(z).bfloat16(), V.bfloat16()).float() + a[:, None] * z + drive
+        if float_sums:
+            prod = torch.bmm(torch.tanh(z).bfloat16().float(), V.bfloat16().float())
+        else:
+            prod = torch.bmm(torch.tanh(z).bfloat16(), V.bfloat16()).float()
+        z = prod + a[:, None] * z + drive
         states.append(z)
     Z = torch.stack(states)
     return Z if last is None else fused._gather_last(Z, last)
 
 
+@pytest.mark.parametrize("tiled", [True, False])
 @pytest.mark.parametrize("with_last", [False, True])
-def test_bf16_products_are_the_recurrence_in_bfloat16(with_last):
+@pytest.mark.parametrize("B, H", [(4, 24), (30, 82), (37, 40)])
+def test_bf16_products_are_the_recurrence_in_bfloat16(with_last, tiled, B, H, monkeypatch):
+    # tiled on a CPU with AMX-BF16: the tile products (float32 sums, the rows still running,
+    # 1-2 tiles of 16 rows per block of 32); else ATen's bfloat16 bmm (sums rounded too)
+    monkeypatch.setattr(fused, "NATIVE_TILED", tiled)
+    float_sums = tiled and fused.native.load().has_amx()
     g = torch.Generator().manual_seed(5)
-    steps, K, B, H, I = 70, 3, 4, 24, 5  # 70 steps cross the 16-step weight-gradient chunks
+    steps, K, I = 70, 3, 5  # 70 steps cross the 16-step weight-gradient chunks
     x = torch.randn(steps, K, B, I, generator=g)
     params = [torch.rand(K, I, generator=g), 0.1 * torch.randn(K, H, generator=g),
-              0.5 + 0.4 * torch.rand(K, H, generator=g), torch.randn(K, H, H, generator=g) / H ** 0.5,
-              torch.randn(K, B, H, generator=g)]
+              0.5 + 0.4 * torch.rand(K, H, generator=g), 0.5 * torch.randn(K, H, H, generator=g) / H ** 0.5,
+              torch.randn(K, B, H, generator=g)]  # V contracting: one rounding apart stays apart by one
     last = torch.randint(0, steps, (K, B), generator=g) if with_last else None
 
     def run(fn):
@@ -228,9 +240,12 @@ def test_bf16_products_are_the_recurrence_in_bfloat16(with_last):
         return float((a - b).norm() / b.norm())
 
     got = run(lambda *p: recurrence(x, *p, last, impl="native", precision="bf16"))
-    want = run(lambda *p: _bf16_reference(x, *p, last))
+    want = run(lambda *p: _bf16_reference(x, *p, last, float_sums))
     fp32 = run(lambda *p: recurrence(x, *p, last, impl="native"))
-    assert error(got[0], want[0]) < 1e-5  # the states: the same roundings as bfloat16 bmm
+    # the states: the same roundings; where y sat at a rounding boundary (tanh's last bit) a
+    # row's later states differ by a bfloat16 step, so rows are judged, most of them exact
+    rows = ((got[0] - want[0]).norm(dim=-1) / want[0].norm(dim=-1)).flatten()
+    assert float(rows.median()) < 1e-6 and float(rows.quantile(0.9)) < 1e-5 and float(rows.max()) < 3e-2
     for a, b in zip(got[1:], want[1:]):  # gradients: autograd also sums V's in bfloat16
         assert error(a, b) < 1e-2
     assert error(got[0], fp32[0]) > 1e-4  # bfloat16 was used

@@ -23,6 +23,15 @@
 #include <type_traits>
 #include <vector>
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+#if defined(__AMX_TILE__) && defined(__AMX_BF16__) && defined(__AVX512BF16__)
+#define NICO_AMX 1
+#include <sys/syscall.h>
+#include <unistd.h>
+#endif
+
 namespace {
 
 // bfloat16 <-> float32 on the bits (round to nearest even; the states are finite)
@@ -364,6 +373,252 @@ void outer_add(float* C, const float* Y, const float* G, int64_t H, int64_t n) {
   });
 }
 
+#if defined(NICO_AMX)
+// ---- bf16 products on AMX: y @ V and g @ V^T as bfloat16 tile products, fp32 sums ----
+//
+// --precision bf16 on a CPU with AMX-BF16: each step's rows (running slots) are rounded to
+// bfloat16 (nearest even) and multiplied with V (or V^T) rounded once per call, summed in
+// float32 by the tiles (TDPBF16PS) and handed to the same epilogue as the float32 kernels; the
+// weight gradient stays the float32 outer_add. Tiles 0-3 hold C (2 x 2 blocks of 16 rows x 16
+// columns), 4-5 the rows (16 x 32 bf16), 6-7 V (16 pairs x 16 columns).
+namespace amx {
+
+inline bool usable() {  // Linux hands out the tile state on request (once per process)
+  static const bool ok = syscall(SYS_arch_prctl, 0x1023 /* ARCH_REQ_XCOMP_PERM */, 18 /* XTILEDATA */) == 0;
+  return ok;
+}
+
+inline int64_t round32(int64_t n) { return (n + 31) / 32 * 32; }
+
+// M [K, H, H] (row-major per network) in bfloat16, pairs of rows interleaved (the tiles' B
+// layout): data[k][p / 2][j][p % 2] = M[k][p][j], zero-padded to Hp = round32(H) both ways
+struct Packed {
+  int64_t H, Hp;
+  std::vector<uint16_t> data;
+  Packed(const float* M, int64_t K, int64_t H_) : H(H_), Hp(round32(H_)), data(K * Hp * Hp, 0) {
+    for (int64_t k = 0; k < K; ++k)
+      for (int64_t p = 0; p < H; ++p)
+        for (int64_t j = 0; j < H; ++j)
+          data[k * Hp * Hp + (p / 2) * Hp * 2 + j * 2 + (p % 2)] = float_to_bf16(M[(k * H + p) * H + j]);
+  }
+  const uint16_t* of(int64_t k) const { return data.data() + k * Hp * Hp; }
+};
+
+struct alignas(64) TileConfig {
+  uint8_t palette = 1, start_row = 0, reserved[14] = {};
+  uint16_t colsb[16] = {};
+  uint8_t rows[16] = {};
+};
+
+// the tile configuration of this thread while alive (one per parallel chunk)
+struct Tiles {
+  Tiles() {
+    TileConfig cfg;
+    for (int i = 0; i < 8; ++i) {
+      cfg.rows[i] = 16;
+      cfg.colsb[i] = 64;
+    }
+    _tile_loadconfig(&cfg);
+  }
+  ~Tiles() { _tile_release(); }
+};
+
+// bfloat16 (nearest even) of n floats
+inline void to_bf16_row(uint16_t* out, const float* in, int64_t n) {
+  int64_t i = 0;
+  for (; i + 16 <= n; i += 16)
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + i), (__m256i)_mm512_cvtneps_pbh(_mm512_loadu_ps(in + i)));
+  if (i < n) {
+    const __mmask16 m = tail_mask(n - i);
+    _mm256_mask_storeu_epi16(out + i, m, (__m256i)_mm512_cvtneps_pbh(_mm512_maskz_loadu_ps(m, in + i)));
+  }
+}
+
+// Scratch of one thread: 32 rows in bfloat16 [32, Hp] (the padding columns stay zero) and
+// their products [32, Hp] in float32
+struct Scratch {
+  std::vector<uint16_t> rows;
+  std::vector<float> out;
+  int64_t Hp;
+  explicit Scratch(int64_t Hp_) : rows(32 * Hp_, 0), out(32 * Hp_), Hp(Hp_) {}
+};
+
+// epi(i, column, acc, mask) of the first n rows of A [., H] (float32) times the packed M of
+// one network, as the float32 rows_times; rows beyond n in a block of 32 are stale and unused
+template <class Epi>
+void rows_times(const float* A, const uint16_t* Mv, int64_t H, int64_t n, Scratch& s, const Epi& epi) {
+  const int64_t Hp = s.Hp;
+  for (int64_t m0 = 0; m0 < n; m0 += 32) {
+    const int64_t rows = std::min<int64_t>(32, n - m0);
+    for (int64_t i = 0; i < rows; ++i) to_bf16_row(s.rows.data() + i * Hp, A + (m0 + i) * H, H);
+    const bool two = rows > 16;
+    for (int64_t n0 = 0; n0 < Hp; n0 += 32) {
+      _tile_zero(0);
+      _tile_zero(1);
+      if (two) {
+        _tile_zero(2);
+        _tile_zero(3);
+      }
+      for (int64_t k0 = 0; k0 < Hp; k0 += 32) {
+        _tile_loadd(4, s.rows.data() + k0, Hp * 2);
+        _tile_loadd(6, Mv + (k0 / 2) * Hp * 2 + n0 * 2, Hp * 4);
+        _tile_loadd(7, Mv + (k0 / 2) * Hp * 2 + (n0 + 16) * 2, Hp * 4);
+        _tile_dpbf16ps(0, 4, 6);
+        _tile_dpbf16ps(1, 4, 7);
+        if (two) {
+          _tile_loadd(5, s.rows.data() + 16 * Hp + k0, Hp * 2);
+          _tile_dpbf16ps(2, 5, 6);
+          _tile_dpbf16ps(3, 5, 7);
+        }
+      }
+      _tile_stored(0, s.out.data() + n0, Hp * 4);
+      _tile_stored(1, s.out.data() + n0 + 16, Hp * 4);
+      if (two) {
+        _tile_stored(2, s.out.data() + 16 * Hp + n0, Hp * 4);
+        _tile_stored(3, s.out.data() + 16 * Hp + n0 + 16, Hp * 4);
+      }
+    }
+    for (int64_t i = 0; i < rows; ++i)
+      for (int64_t col = 0; col < H; col += 16) {
+        const __mmask16 m = tail_mask(H - col);
+        epi(m0 + i, col, _mm512_maskz_loadu_ps(m, s.out.data() + i * Hp + col), m);
+      }
+  }
+}
+
+// The weight gradient sum_t y_t^T g_t of every network as tile products: each step's running
+// rows are appended to a chunk (y transposed, g in row pairs, both rounded to bfloat16) whose
+// contraction over (step, row) runs on the tiles into a float32 sum once the chunk is full.
+class WeightGrad {
+ public:
+  WeightGrad(int64_t K, int64_t H) : K_(K), H_(H), Hp_(round32(H)), yt_(K * Hp_ * kStride), gv_(K * kCap / 2 * Hp_ * 2),
+                                     acc_(K * Hp_ * Hp_, 0.0f), filled_(K, 0) {}
+
+  // network k's step: rows 0..n-1 of y and g [., H] (tiles configured by the caller)
+  void add(int64_t k, const float* y, const float* g, int64_t n) {
+    const int64_t pairs = (n + 1) / 2;
+    if (filled_[k] + 2 * pairs > kCap) flush(k);
+    const int64_t c0 = filled_[k];
+    uint16_t* yt = yt_.data() + k * Hp_ * kStride;
+    // y^T: column p of the rows (gathered 16 at a time, rows beyond n zero) is row p of yt
+    for (int64_t i0 = 0; i0 < 2 * pairs; i0 += 16) {
+      const __mmask16 rows = tail_mask(std::min<int64_t>(16, n - i0));
+      const __m512i index = _mm512_mullo_epi32(_mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+                                               _mm512_set1_epi32(int(H_)));
+      for (int64_t p = 0; p < H_; ++p) {
+        const __m512 col = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), rows, index, y + i0 * H_ + p, 4);
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(yt + p * kStride + c0 + i0), (__m256i)_mm512_cvtneps_pbh(col));
+      }
+    }
+    // g in row pairs: gv[c / 2][j][c % 2]
+    uint16_t* gv = gv_.data() + k * kCap / 2 * Hp_ * 2 + (c0 / 2) * Hp_ * 2;
+    const __m512i interleave = _mm512_set_epi16(47, 15, 46, 14, 45, 13, 44, 12, 43, 11, 42, 10, 41, 9, 40, 8, 39, 7,
+                                                38, 6, 37, 5, 36, 4, 35, 3, 34, 2, 33, 1, 32, 0);  // a0 b0 a1 b1 ...
+    for (int64_t q = 0; q < pairs; ++q) {
+      const float* g0 = g + 2 * q * H_;
+      const bool second = 2 * q + 1 < n;
+      for (int64_t j = 0; j < H_; j += 16) {
+        const __mmask16 m = tail_mask(H_ - j);
+        const __m512i a = _mm512_castsi256_si512((__m256i)_mm512_cvtneps_pbh(_mm512_maskz_loadu_ps(m, g0 + j)));
+        const __m512i b = _mm512_castsi256_si512(
+            (__m256i)_mm512_cvtneps_pbh(_mm512_maskz_loadu_ps(second ? m : __mmask16(0), g0 + H_ + j)));
+        _mm512_storeu_si512(gv + q * Hp_ * 2 + j * 2, _mm512_permutex2var_epi16(a, interleave, b));
+      }
+    }
+    filled_[k] = c0 + 2 * pairs;
+  }
+
+  // network k's chunk into its float32 sum (tiles configured by the caller)
+  void flush(int64_t k) {
+    const int64_t c = filled_[k], cp = round32(c);
+    if (c == 0) return;
+    uint16_t* yt = yt_.data() + k * Hp_ * kStride;
+    uint16_t* gv = gv_.data() + k * kCap / 2 * Hp_ * 2;
+    for (int64_t p = 0; p < Hp_; ++p) std::fill(yt + p * kStride + c, yt + p * kStride + cp, uint16_t(0));
+    std::fill(gv + (c / 2) * Hp_ * 2, gv + (cp / 2) * Hp_ * 2, uint16_t(0));
+    float* acc = acc_.data() + k * Hp_ * Hp_;
+    for (int64_t m0 = 0; m0 < Hp_; m0 += 32)
+      for (int64_t n0 = 0; n0 < Hp_; n0 += 32) {
+        float* a0 = acc + m0 * Hp_ + n0;
+        _tile_loadd(0, a0, Hp_ * 4);
+        _tile_loadd(1, a0 + 16, Hp_ * 4);
+        _tile_loadd(2, a0 + 16 * Hp_, Hp_ * 4);
+        _tile_loadd(3, a0 + 16 * Hp_ + 16, Hp_ * 4);
+        for (int64_t c0 = 0; c0 < cp; c0 += 32) {
+          _tile_loadd(4, yt + m0 * kStride + c0, kStride * 2);
+          _tile_loadd(5, yt + (m0 + 16) * kStride + c0, kStride * 2);
+          _tile_loadd(6, gv + (c0 / 2) * Hp_ * 2 + n0 * 2, Hp_ * 4);
+          _tile_loadd(7, gv + (c0 / 2) * Hp_ * 2 + (n0 + 16) * 2, Hp_ * 4);
+          _tile_dpbf16ps(0, 4, 6);
+          _tile_dpbf16ps(1, 4, 7);
+          _tile_dpbf16ps(2, 5, 6);
+          _tile_dpbf16ps(3, 5, 7);
+        }
+        _tile_stored(0, a0, Hp_ * 4);
+        _tile_stored(1, a0 + 16, Hp_ * 4);
+        _tile_stored(2, a0 + 16 * Hp_, Hp_ * 4);
+        _tile_stored(3, a0 + 16 * Hp_ + 16, Hp_ * 4);
+      }
+    filled_[k] = 0;
+  }
+
+  // every chunk flushed and the sums added to grad_V [K, H, H]
+  void finish(float* grad_V) {
+    Tiles tiles;
+    for (int64_t k = 0; k < K_; ++k) {
+      flush(k);
+      const float* acc = acc_.data() + k * Hp_ * Hp_;
+      for (int64_t p = 0; p < H_; ++p)
+        for (int64_t j = 0; j < H_; ++j) grad_V[(k * H_ + p) * H_ + j] += acc[p * Hp_ + j];
+    }
+  }
+
+ private:
+  static constexpr int64_t kCap = 256;           // (step, row) pairs per chunk, a multiple of 32
+  static constexpr int64_t kStride = kCap + 16;  // yt's row stride (16 of slack for the last gather block)
+  int64_t K_, H_, Hp_;
+  std::vector<uint16_t> yt_, gv_;
+  std::vector<float> acc_;
+  std::vector<int64_t> filled_;
+};
+
+}  // namespace amx
+#endif
+
+#if defined(NICO_AMX)
+using PackedV = amx::Packed;
+#else
+using PackedV = void;
+#endif
+
+// The products of one parallel chunk of networks with M [K, H, H]: the float32 kernels, or
+// with `packed` (bf16 products on AMX: M rounded and packed once per call) the tile products
+struct Products {
+  const float* M;
+  int64_t H;
+#if defined(NICO_AMX)
+  const amx::Packed* packed;
+  std::optional<amx::Tiles> tiles;
+  std::optional<amx::Scratch> scratch;
+  Products(const float* M_, int64_t H_, const amx::Packed* p) : M(M_), H(H_), packed(p) {
+    if (p) {
+      tiles.emplace();
+      scratch.emplace(p->Hp);
+    }
+  }
+#else
+  Products(const float* M_, int64_t H_, const void*) : M(M_), H(H_) {}
+#endif
+  // epi(i, column, acc, mask) of the first n rows of A [., H] times network k's M
+  template <class Epi>
+  void rows_times(const float* A, int64_t k, int64_t n, const Epi& epi) {
+#if defined(NICO_AMX)
+    if (packed) return amx::rows_times(A, packed->of(k), H, n, *scratch, epi);
+#endif
+    fast::rows_times(A, M + k * H * H, H, n, epi);
+  }
+};
+
 // The rows of every network in slots ordered by their last step, latest first: the states are
 // kept slot by slot ([T, K, B, H] with slot i of network k holding row rows(k)[i]), so that the
 // rows still running at step t are the first running(k, t) slots, one contiguous block.
@@ -419,7 +674,7 @@ inline __mmask16 input_mask(int64_t col, int64_t I, __mmask16 m) {  // lanes col
 // the running slots (the states of rows that ended are left as they were: never read).
 void forward_loop(const at::Tensor& xc, const at::Tensor& cxc, const at::Tensor& cbc,
                   const at::Tensor& ac, const at::Tensor& Vc, const at::Tensor& z0c, at::Tensor& Z,
-                  at::Tensor& Y, const Slots& sl) {
+                  at::Tensor& Y, const Slots& sl, const PackedV* packed) {
   const int64_t T = Z.size(0), K = sl.K, B = sl.B, H = Z.size(3), I = xc.size(3), KBH = K * B * H;
   const float *x = I ? xc.data_ptr<float>() : nullptr, *cx = cxc.data_ptr<float>();
   const float *cb = cbc.data_ptr<float>(), *a = ac.data_ptr<float>(), *V = Vc.data_ptr<float>();
@@ -434,12 +689,13 @@ void forward_loop(const at::Tensor& xc, const at::Tensor& cxc, const at::Tensor&
     const float* prev = t ? Zp + (t - 1) * KBH : z0s.data();
     const float* xt = I ? x + t * K * B * I : nullptr;
     at::parallel_for(0, K, 1, [&](int64_t k0, int64_t k1) {
+      Products prod(V, H, packed);
       for (int64_t k = k0; k < k1; ++k) {
         const float *ak = a + k * H, *cbk = cb + k * H, *cxk = cx + k * I;
         const int64_t off = k * B * H;
         const int64_t* rows = sl.rows(k);
-        rows_times(yt + off, V + k * H * H, H, sl.running(k, t),
-                   [&](int64_t i, int64_t col, __m512 acc, __mmask16 m) NICO_INLINE {
+        prod.rows_times(yt + off, k, sl.running(k, t),
+                        [&](int64_t i, int64_t col, __m512 acc, __mmask16 m) NICO_INLINE {
           const int64_t at = off + i * H + col;
           __m512 z = _mm512_add_ps(acc, _mm512_maskz_loadu_ps(m, cbk + col));
           z = _mm512_fmadd_ps(_mm512_maskz_loadu_ps(m, ak + col), _mm512_maskz_loadu_ps(m, prev + at), z);
@@ -461,7 +717,7 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
                    const at::Tensor& Y, const at::Tensor& ac, const at::Tensor& Vt,
                    const float* z0s, const Slots& sl, bool all_states, at::Tensor& g,
                    at::Tensor& nxt, at::Tensor& grad_V, at::Tensor& grad_a, at::Tensor& grad_cb,
-                   at::Tensor& grad_cx) {
+                   at::Tensor& grad_cx, const PackedV* packed) {
   const int64_t T = Z.size(0), K = sl.K, B = sl.B, H = Z.size(3), I = xc.size(3), KBH = K * B * H;
   const float *gop = go.data_ptr<float>(), *Yp = Y.data_ptr<float>(), *Zp = Z.data_ptr<float>();
   const float *xp = I ? xc.data_ptr<float>() : nullptr, *ap = ac.data_ptr<float>();
@@ -477,6 +733,10 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
     for (int64_t i = from; i < to; ++i) std::copy_n(source(k, i, t), H, target + (k * B + i) * H);
   };
   for (int64_t k = 0; k < K; ++k) seed(g.data_ptr<float>(), k, T - 1, 0, sl.running(k, T - 1));
+#if defined(NICO_AMX)
+  std::optional<amx::WeightGrad> wg;  // bf16: the weight gradient on the tiles too
+  if (packed) wg.emplace(K, H);
+#endif
   for (int64_t t = T - 1; t >= 0; --t) {
     const float* gp = g.data_ptr<float>();
     float* np = nxt.data_ptr<float>();
@@ -484,6 +744,7 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
     const float* zprev = t ? Zp + (t - 1) * KBH : z0s;
     const float* xt = I ? xp + t * K * B * I : nullptr;
     at::parallel_for(0, K, 1, [&](int64_t k0, int64_t k1) {
+      Products prod(Vtp, H, packed);
       for (int64_t k = k0; k < k1; ++k) {
         const int64_t n = sl.running(k, t), off = k * B * H;
         const int64_t* rows = sl.rows(k);
@@ -502,10 +763,12 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
             for (int64_t h = 0; h < I; ++h) gcxk[h] += gr[h] * xr[h];
           }
         }
+#if defined(NICO_AMX)
+        if (wg) wg->add(k, yt + off, gp + off, n); else
+#endif
         outer_add(gVp + k * H * H, yt + off, gp + off, H, n);
         if (t == 0) continue;
-        rows_times(gp + off, Vtp + k * H * H, H, n,
-                   [&](int64_t i, int64_t col, __m512 acc, __mmask16 m) NICO_INLINE {
+        prod.rows_times(gp + off, k, n, [&](int64_t i, int64_t col, __m512 acc, __mmask16 m) NICO_INLINE {
           const int64_t at = off + i * H + col;
           const __m512 y = _mm512_maskz_loadu_ps(m, yt + at);
           const __m512 d = _mm512_fnmadd_ps(y, y, _mm512_set1_ps(1.0f));  // 1 - y^2
@@ -520,12 +783,27 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
     if (t == 0) break;
     std::swap(g, nxt);
   }
+#if defined(NICO_AMX)
+  if (wg) wg->finish(gVp);
+#endif
 }
 
 }  // namespace fast
 #endif
 
 }  // namespace
+
+#if defined(__AVX512F__)
+// whether --precision bf16 runs on the tiled path (tile products where the CPU has AMX-BF16
+// and Linux lends the tile state); else it keeps the ATen loops
+bool amx_ready() {
+#if defined(NICO_AMX)
+  return fast::amx::usable();
+#else
+  return false;
+#endif
+}
+#endif
 
 // Fills Z [T, K, B, H] and Y [T + 1, K, B, H] (contiguous, given by the caller so that their
 // memory can be reused): Y[0] = tanh(z0), Y[t + 1] = tanh(Z[t]).
@@ -540,10 +818,16 @@ at::Tensor forward(const at::Tensor& x, const at::Tensor& cx, const at::Tensor& 
               "Z and Y must be contiguous [T, K, B, H] and [T + 1, K, B, H]");
   TORCH_CHECK(!bf16 || z0.scalar_type() == at::kFloat, "bf16 products need float32 states");
 #if defined(__AVX512F__)
-  if (tiled && !bf16 && z0.scalar_type() == at::kFloat) {
+  if (tiled && z0.scalar_type() == at::kFloat && (!bf16 || amx_ready())) {
     const bool all_states = last.numel() == 0;
     fast::Slots sl(all_states ? last : last.to(at::kLong).contiguous(), all_states, K, B);
-    fast::forward_loop(xc, cxc, cbc, ac, Vc, z0c, Z, Y, sl);
+#if defined(NICO_AMX)
+    std::optional<fast::amx::Packed> packed;
+    if (bf16) packed.emplace(Vc.data_ptr<float>(), K, H);
+    fast::forward_loop(xc, cxc, cbc, ac, Vc, z0c, Z, Y, sl, packed ? &*packed : nullptr);
+#else
+    fast::forward_loop(xc, cxc, cbc, ac, Vc, z0c, Z, Y, sl, nullptr);
+#endif
     return sl.slot_of_rows();
   }
 #endif
@@ -596,16 +880,28 @@ std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x
   const int64_t chunk = std::max<int64_t>(1, std::min<int64_t>(chunk_steps, T));
   TORCH_CHECK(!bf16 || z0.scalar_type() == at::kFloat, "bf16 products need float32 states");
   at::Tensor Vtb;
-  if (bf16) Vtb = Vt.to(at::kBFloat16);
+#if defined(__AVX512F__)
+  const bool fast_path = tiled && z0.scalar_type() == at::kFloat && (!bf16 || amx_ready());
+#else
+  const bool fast_path = false;
+#endif
+  if (bf16 && !fast_path) Vtb = Vt.to(at::kBFloat16);
 #if defined(__AVX512F__)
   std::optional<fast::Slots> slots;  // the tiled path: g and Y[0] end in slot order
-  if (tiled && !bf16 && z0.scalar_type() == at::kFloat) {
+  if (fast_path) {
     nxt.zero_();
     slots.emplace(last_c, all_states, K, B);
     auto z0s = at::empty_like(z0c);
     slots->permute(z0s.data_ptr<float>(), z0c.data_ptr<float>(), H, false);
+#if defined(NICO_AMX)
+    std::optional<fast::amx::Packed> packed;
+    if (bf16) packed.emplace(Vt.data_ptr<float>(), K, H);
     fast::backward_loop(go, xc, Z, Y, ac, Vt, z0s.data_ptr<float>(), *slots, all_states, g, nxt,
-                        grad_V, grad_a, grad_cb, grad_cx);
+                        grad_V, grad_a, grad_cb, grad_cx, packed ? &*packed : nullptr);
+#else
+    fast::backward_loop(go, xc, Z, Y, ac, Vt, z0s.data_ptr<float>(), *slots, all_states, g, nxt,
+                        grad_V, grad_a, grad_cb, grad_cx, nullptr);
+#endif
   } else
 #endif
   AT_DISPATCH_FLOATING_TYPES(z0.scalar_type(), "recurrence_backward", [&] {
@@ -635,7 +931,9 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("backward", &backward, "fused CTRNN recurrence, backward (BPTT)");
 #if defined(__AVX512F__)
   m.def("has_tiled", [] { return true; }, "whether the float32 AVX-512 kernels were compiled");
+  m.def("has_amx", &amx_ready, "whether --precision bf16 takes its products on AMX tiles");
 #else
+  m.def("has_amx", [] { return false; }, "whether --precision bf16 takes its products on AMX tiles");
   m.def("has_tiled", [] { return false; }, "whether the float32 AVX-512 kernels were compiled");
 #endif
 }
