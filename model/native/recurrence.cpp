@@ -486,6 +486,29 @@ void rows_times(const float* A, const uint16_t* Mv, int64_t H, int64_t n, Scratc
   }
 }
 
+// r[c] = column c of the 16 x 16 block whose rows are r[0..15]
+inline NICO_INLINE void transpose16(__m512 r[16]) {
+  __m512 t[16], u[16];
+  for (int i = 0; i < 8; ++i) {  // pairs of rows interleaved within 128-bit lanes
+    t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+    t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+  }
+  for (int i = 0; i < 4; ++i) {  // u[4 i + c]: columns c, c + 4, c + 8, c + 12 of rows 4 i .. 4 i + 3
+    u[4 * i] = _mm512_shuffle_ps(t[4 * i], t[4 * i + 2], 0x44);
+    u[4 * i + 1] = _mm512_shuffle_ps(t[4 * i], t[4 * i + 2], 0xEE);
+    u[4 * i + 2] = _mm512_shuffle_ps(t[4 * i + 1], t[4 * i + 3], 0x44);
+    u[4 * i + 3] = _mm512_shuffle_ps(t[4 * i + 1], t[4 * i + 3], 0xEE);
+  }
+  for (int c = 0; c < 4; ++c) {  // then the 128-bit lanes: rows 0-7 and 8-15, then all
+    const __m512 v0 = _mm512_shuffle_f32x4(u[c], u[4 + c], 0x88), v1 = _mm512_shuffle_f32x4(u[c], u[4 + c], 0xDD);
+    const __m512 v2 = _mm512_shuffle_f32x4(u[8 + c], u[12 + c], 0x88), v3 = _mm512_shuffle_f32x4(u[8 + c], u[12 + c], 0xDD);
+    r[c] = _mm512_shuffle_f32x4(v0, v2, 0x88);
+    r[c + 8] = _mm512_shuffle_f32x4(v0, v2, 0xDD);
+    r[c + 4] = _mm512_shuffle_f32x4(v1, v3, 0x88);
+    r[c + 12] = _mm512_shuffle_f32x4(v1, v3, 0xDD);
+  }
+}
+
 // The weight gradient sum_t y_t^T g_t of every network as tile products: each step's running
 // rows are appended to a chunk (y transposed, g in row pairs, both rounded to bfloat16) whose
 // contraction over (step, row) runs on the tiles into a float32 sum once the chunk is full.
@@ -496,33 +519,36 @@ class WeightGrad {
 
   // network k's step: rows 0..n-1 of y and g [., H] (tiles configured by the caller)
   void add(int64_t k, const float* y, const float* g, int64_t n) {
+    const int64_t H = H_, Hp = Hp_;  // locals: the vector stores below may alias the members
     const int64_t pairs = (n + 1) / 2;
     if (filled_[k] + 2 * pairs > kCap) flush(k);
     const int64_t c0 = filled_[k];
-    uint16_t* yt = yt_.data() + k * Hp_ * kStride;
-    // y^T: column p of the rows (gathered 16 at a time, rows beyond n zero) is row p of yt
-    for (int64_t i0 = 0; i0 < 2 * pairs; i0 += 16) {
-      const __mmask16 rows = tail_mask(std::min<int64_t>(16, n - i0));
-      const __m512i index = _mm512_mullo_epi32(_mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
-                                               _mm512_set1_epi32(int(H_)));
-      for (int64_t p = 0; p < H_; ++p) {
-        const __m512 col = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), rows, index, y + i0 * H_ + p, 4);
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(yt + p * kStride + c0 + i0), (__m256i)_mm512_cvtneps_pbh(col));
+    uint16_t* yt = yt_.data() + k * Hp * kStride;
+    // y^T: rows 16 at a time (rows beyond n zero), transposed in registers 16 columns at a time
+    for (int64_t i0 = 0; i0 < 2 * pairs; i0 += 16)
+      for (int64_t p0 = 0; p0 < H; p0 += 16) {
+        const __mmask16 m = tail_mask(H - p0);
+        __m512 r[16];
+        for (int l = 0; l < 16; ++l)
+          r[l] = _mm512_maskz_loadu_ps(i0 + l < n ? m : __mmask16(0), y + (i0 + l) * H + p0);
+        transpose16(r);
+        for (int64_t c = 0; c < std::min<int64_t>(16, H - p0); ++c)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(yt + (p0 + c) * kStride + c0 + i0),
+                              (__m256i)_mm512_cvtneps_pbh(r[c]));
       }
-    }
     // g in row pairs: gv[c / 2][j][c % 2]
-    uint16_t* gv = gv_.data() + k * kCap / 2 * Hp_ * 2 + (c0 / 2) * Hp_ * 2;
+    uint16_t* gv = gv_.data() + k * kCap / 2 * Hp * 2 + (c0 / 2) * Hp * 2;
     const __m512i interleave = _mm512_set_epi16(47, 15, 46, 14, 45, 13, 44, 12, 43, 11, 42, 10, 41, 9, 40, 8, 39, 7,
                                                 38, 6, 37, 5, 36, 4, 35, 3, 34, 2, 33, 1, 32, 0);  // a0 b0 a1 b1 ...
     for (int64_t q = 0; q < pairs; ++q) {
-      const float* g0 = g + 2 * q * H_;
+      const float* g0 = g + 2 * q * H;
       const bool second = 2 * q + 1 < n;
-      for (int64_t j = 0; j < H_; j += 16) {
-        const __mmask16 m = tail_mask(H_ - j);
+      for (int64_t j = 0; j < H; j += 16) {
+        const __mmask16 m = tail_mask(H - j);
         const __m512i a = _mm512_castsi256_si512((__m256i)_mm512_cvtneps_pbh(_mm512_maskz_loadu_ps(m, g0 + j)));
         const __m512i b = _mm512_castsi256_si512(
-            (__m256i)_mm512_cvtneps_pbh(_mm512_maskz_loadu_ps(second ? m : __mmask16(0), g0 + H_ + j)));
-        _mm512_storeu_si512(gv + q * Hp_ * 2 + j * 2, _mm512_permutex2var_epi16(a, interleave, b));
+            (__m256i)_mm512_cvtneps_pbh(_mm512_maskz_loadu_ps(second ? m : __mmask16(0), g0 + H + j)));
+        _mm512_storeu_si512(gv + q * Hp * 2 + j * 2, _mm512_permutex2var_epi16(a, interleave, b));
       }
     }
     filled_[k] = c0 + 2 * pairs;
@@ -530,34 +556,35 @@ class WeightGrad {
 
   // network k's chunk into its float32 sum (tiles configured by the caller)
   void flush(int64_t k) {
+    const int64_t Hp = Hp_;
     const int64_t c = filled_[k], cp = round32(c);
     if (c == 0) return;
-    uint16_t* yt = yt_.data() + k * Hp_ * kStride;
-    uint16_t* gv = gv_.data() + k * kCap / 2 * Hp_ * 2;
-    for (int64_t p = 0; p < Hp_; ++p) std::fill(yt + p * kStride + c, yt + p * kStride + cp, uint16_t(0));
-    std::fill(gv + (c / 2) * Hp_ * 2, gv + (cp / 2) * Hp_ * 2, uint16_t(0));
-    float* acc = acc_.data() + k * Hp_ * Hp_;
-    for (int64_t m0 = 0; m0 < Hp_; m0 += 32)
-      for (int64_t n0 = 0; n0 < Hp_; n0 += 32) {
-        float* a0 = acc + m0 * Hp_ + n0;
-        _tile_loadd(0, a0, Hp_ * 4);
-        _tile_loadd(1, a0 + 16, Hp_ * 4);
-        _tile_loadd(2, a0 + 16 * Hp_, Hp_ * 4);
-        _tile_loadd(3, a0 + 16 * Hp_ + 16, Hp_ * 4);
+    uint16_t* yt = yt_.data() + k * Hp * kStride;
+    uint16_t* gv = gv_.data() + k * kCap / 2 * Hp * 2;
+    for (int64_t p = 0; p < Hp; ++p) std::fill(yt + p * kStride + c, yt + p * kStride + cp, uint16_t(0));
+    std::fill(gv + (c / 2) * Hp * 2, gv + (cp / 2) * Hp * 2, uint16_t(0));
+    float* acc = acc_.data() + k * Hp * Hp;
+    for (int64_t m0 = 0; m0 < Hp; m0 += 32)
+      for (int64_t n0 = 0; n0 < Hp; n0 += 32) {
+        float* a0 = acc + m0 * Hp + n0;
+        _tile_loadd(0, a0, Hp * 4);
+        _tile_loadd(1, a0 + 16, Hp * 4);
+        _tile_loadd(2, a0 + 16 * Hp, Hp * 4);
+        _tile_loadd(3, a0 + 16 * Hp + 16, Hp * 4);
         for (int64_t c0 = 0; c0 < cp; c0 += 32) {
           _tile_loadd(4, yt + m0 * kStride + c0, kStride * 2);
           _tile_loadd(5, yt + (m0 + 16) * kStride + c0, kStride * 2);
-          _tile_loadd(6, gv + (c0 / 2) * Hp_ * 2 + n0 * 2, Hp_ * 4);
-          _tile_loadd(7, gv + (c0 / 2) * Hp_ * 2 + (n0 + 16) * 2, Hp_ * 4);
+          _tile_loadd(6, gv + (c0 / 2) * Hp * 2 + n0 * 2, Hp * 4);
+          _tile_loadd(7, gv + (c0 / 2) * Hp * 2 + (n0 + 16) * 2, Hp * 4);
           _tile_dpbf16ps(0, 4, 6);
           _tile_dpbf16ps(1, 4, 7);
           _tile_dpbf16ps(2, 5, 6);
           _tile_dpbf16ps(3, 5, 7);
         }
-        _tile_stored(0, a0, Hp_ * 4);
-        _tile_stored(1, a0 + 16, Hp_ * 4);
-        _tile_stored(2, a0 + 16 * Hp_, Hp_ * 4);
-        _tile_stored(3, a0 + 16 * Hp_ + 16, Hp_ * 4);
+        _tile_stored(0, a0, Hp * 4);
+        _tile_stored(1, a0 + 16, Hp * 4);
+        _tile_stored(2, a0 + 16 * Hp, Hp * 4);
+        _tile_stored(3, a0 + 16 * Hp + 16, Hp * 4);
       }
     filled_[k] = 0;
   }
@@ -750,18 +777,26 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
         const int64_t* rows = sl.rows(k);
         const float* ak = ap + k * H;
         float *gak = gAp + k * H, *gcbk = gCBp + k * H, *gcxk = gCXp + k * I;
-        for (int64_t i = 0; i < n; ++i) {
-          const float *gr = gp + off + i * H, *zr = zprev + off + i * H;
-#pragma omp simd
-          for (int64_t h = 0; h < H; ++h) {
-            gak[h] += gr[h] * zr[h];
-            gcbk[h] += gr[h];
+        // leak, bias and gain gradients summed over the rows in registers (row by row, as
+        // gak[h] += g * z would: the same roundings)
+        for (int64_t col = 0; col < H; col += 16) {
+          const __mmask16 m = tail_mask(H - col);
+          __m512 sa = _mm512_maskz_loadu_ps(m, gak + col), sb = _mm512_maskz_loadu_ps(m, gcbk + col);
+          for (int64_t i = 0; i < n; ++i) {
+            const __m512 gv = _mm512_maskz_loadu_ps(m, gp + off + i * H + col);
+            sa = _mm512_fmadd_ps(gv, _mm512_maskz_loadu_ps(m, zprev + off + i * H + col), sa);
+            sb = _mm512_add_ps(sb, gv);
           }
-          if (I) {
-            const float* xr = xt + (k * B + rows[i]) * I;
-#pragma omp simd
-            for (int64_t h = 0; h < I; ++h) gcxk[h] += gr[h] * xr[h];
-          }
+          _mm512_mask_storeu_ps(gak + col, m, sa);
+          _mm512_mask_storeu_ps(gcbk + col, m, sb);
+        }
+        for (int64_t col = 0; col < I; col += 16) {
+          const __mmask16 m = tail_mask(I - col);
+          __m512 sc = _mm512_maskz_loadu_ps(m, gcxk + col);
+          for (int64_t i = 0; i < n; ++i)
+            sc = _mm512_fmadd_ps(_mm512_maskz_loadu_ps(m, gp + off + i * H + col),
+                                 _mm512_maskz_loadu_ps(m, xt + (k * B + rows[i]) * I + col), sc);
+          _mm512_mask_storeu_ps(gcxk + col, m, sc);
         }
 #if defined(NICO_AMX)
         if (wg) wg->add(k, yt + off, gp + off, n); else
