@@ -14,7 +14,7 @@ from collect.packed import CorpusError
 from collect.ray_engine import ENGINES, engine_error
 from collect.synthetic_corpus import SYNTH_DEFAULTS, make_synthetic_corpus
 from model.config import DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
-from model.fused import IMPLEMENTATIONS, PRECISIONS
+from model.fused import IMPLEMENTATIONS, PRECISION_CHOICES, resolve_precision
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
 from model.input_norm import INPUT_NORMS
@@ -26,7 +26,7 @@ TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConf
                   "epochs": TrainConfig.epochs, "patience": TrainConfig.patience,
                   "seed": TrainConfig.seed, "checkpoint_every": TrainConfig.checkpoint_every,
                   "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start,
-                  "precision": ModelConfig.precision, "impl": ModelConfig.impl}
+                  "precision": "auto", "impl": ModelConfig.impl}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -56,10 +56,11 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    help="lead: y0 = tanh(z0) and one step before the first output; reference: the "
                    "authors' code, y0 = 0, first step = first output; zero-lead: y0 = 0 and two steps "
                    f"before the first output (default {ModelConfig.decoder_start})")
-    p.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="fp32: float32 throughout; bf16: the recurrences' products in bfloat16 "
-                   "(fast where the CPU has AMX or AVX512-BF16), states and sums in float32 "
-                   f"(default {ModelConfig.precision})")
+    p.add_argument("--precision", choices=PRECISION_CHOICES, default=None,
+                   help="fp32: float32 throughout; bf16: the recurrences' products with bfloat16 "
+                   "operands (AMX tiles where the CPU has them), states and sums in float32; auto: "
+                   "bf16 where the compiled recurrence has AMX tiles, else fp32; the run records "
+                   f"which (default {TRAIN_DEFAULTS['precision']})")
     p.add_argument("--impl", choices=IMPLEMENTATIONS, default=None,
                    help="native: the compiled recurrence (falls back to fused where it cannot be "
                    "built); fused: the same loops in Python (the tables of sessions 4-6); reference: "
@@ -133,6 +134,11 @@ def _value(args, name: str, stored: dict | None):
     return TRAIN_DEFAULTS[name]
 
 
+def _precision(args, stored: dict | None) -> str:
+    """--precision with "auto" resolved for the run's implementation (a resumed run keeps its own)."""
+    return resolve_precision(_value(args, "precision", stored), _value(args, "impl", stored))
+
+
 def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
     """The run's TrainConfig from the options; with --resume, unset options keep the stored run's."""
     corpus = str(Path(args.corpus).resolve())
@@ -156,8 +162,7 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
                         representation=representation, loss=loss,
                         input_norm=_value(args, "input_norm", stored),
                         decoder_start=_value(args, "decoder_start", stored),
-                        precision=_value(args, "precision", stored),
-                        impl=_value(args, "impl", stored))
+                        precision=_precision(args, stored), impl=_value(args, "impl", stored))
     glove = _value(args, "glove", stored)
     config = TrainConfig(corpus=corpus, teacher=bool(_value(args, "teacher", stored)),
                          glove=None if glove is None else str(Path(glove).resolve()),
@@ -178,8 +183,7 @@ def _table_config(args: argparse.Namespace) -> TrainConfig:
     glove = getattr(args, "glove", None)
     model = ModelConfig(input_norm=args.input_norm or TRAIN_DEFAULTS["input_norm"],
                         decoder_start=args.decoder_start or TRAIN_DEFAULTS["decoder_start"],
-                        precision=args.precision or TRAIN_DEFAULTS["precision"],
-                        impl=args.impl or TRAIN_DEFAULTS["impl"])
+                        precision=_precision(args, None), impl=args.impl or TRAIN_DEFAULTS["impl"])
     return TrainConfig(corpus=str(Path(args.corpus).resolve()), model=model,
                        glove=None if glove is None else str(Path(glove).resolve()),
                        splits=_value(args, "splits", None), seed=_value(args, "seed", None),

@@ -60,7 +60,8 @@ class ModelConfig:
     decoder_start: str = "reference"  # measured better on the default corpus (README, Results)
     input_norm: str = "standard"
     impl: str = "native"  # the C++ loop (model/native); "fused" where it cannot be built
-    precision: str = "fp32"  # "bf16": the recurrences' products in bfloat16 (impl native only)
+    precision: str = "fp32"  # "bf16": the recurrences' products in bfloat16 (impl native only);
+    # the command line's default is "auto" (model.fused.resolve_precision: bf16 on AMX tiles)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "modalities", parse_modalities(self.modalities))

@@ -34,9 +34,13 @@ from model import native
 
 IMPLEMENTATIONS: tuple[str, ...] = ("native", "fused", "reference")
 # "bf16": the compiled loops take each step's products y @ V and g @ V^T and the weight
-# gradient's chunk products in bfloat16 (AMX / AVX512-BF16 where the CPU has them); states,
-# gradients and their sums stay float32
+# gradient's products with bfloat16 operands; states, gradients and their sums stay float32.
+# With AMX-BF16 (and NATIVE_TILED) they are tile products over the rows still running, summed
+# in float32 by the tiles; elsewhere ATen's bfloat16 bmm over all rows (its sums rounded to
+# bfloat16 too), per step and per 16-step weight-gradient chunk
 PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
+# what a command line may ask for: "auto" is bf16 where those products run on AMX tiles
+PRECISION_CHOICES: tuple[str, ...] = ("auto",) + PRECISIONS
 NATIVE_CHUNK = 16  # steps per weight-gradient product in the compiled backward (1: every step)
 # float32 in the compiled loops: register-tiled AVX-512 products over the rows still running, the
 # step's element-wise work in their epilogue (False: ATen's batched products, as in session 7)
@@ -230,6 +234,18 @@ class _NativeRecurrence(torch.autograd.Function):
 def native_available() -> bool:
     """Whether the compiled recurrence could be built here (see ``model.native``)."""
     return native.load() is not None
+
+
+def resolve_precision(precision: str, impl: str = "native") -> str:
+    """The precision a run trains with: ``"auto"`` is ``"bf16"`` where ``impl`` is the compiled
+    recurrence and it takes its bf16 products on AMX tiles (the tiled path), else ``"fp32"``;
+    ``"fp32"`` and ``"bf16"`` are returned as they are."""
+    if precision not in PRECISION_CHOICES:
+        raise ValueError(f"unknown precision {precision!r}; allowed: {', '.join(PRECISION_CHOICES)}")
+    if precision != "auto":
+        return precision
+    amx = impl == "native" and NATIVE_TILED and native_available() and native.load().has_amx()
+    return "bf16" if amx else "fp32"
 
 
 def _reference(x, cx, cb, a, V, z0, last, steps):

@@ -48,6 +48,21 @@ def test_train_resume_and_figures(corpus, tmp_path, capsys):
         assert open(p, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
 
 
+def test_precision_auto_records_what_the_run_used(corpus, tmp_path, capsys):
+    # the default: bf16 where the compiled recurrence has AMX tiles, else fp32; config.json holds
+    # the resolved value, so a resumed run (or another machine reading it) trains the same way
+    from model import fused
+    compiled = fused.native.load() if fused.native_available() else None
+    expected = "bf16" if compiled is not None and compiled.has_amx() else "fp32"
+    run = tmp_path / "run"
+    assert main(["train", "--corpus", str(corpus), "--splits", "1", "--epochs", "1", "--out", str(run),
+                 "--no-progress", "--model", "ctrnn", "--modalities", "sm"]) == 0
+    assert json.loads((run / "config.json").read_text())["model"]["precision"] == expected
+    assert fused.resolve_precision("auto", "fused") == "fp32" and fused.resolve_precision("fp32") == "fp32"
+    with pytest.raises(ValueError, match="unknown precision 'fp16'; allowed: auto, fp32, bf16"):
+        fused.resolve_precision("fp16")
+
+
 def test_synth_writes_a_corpus(tmp_path, capsys):
     assert main(["synth", "--out", str(tmp_path / "c"), "--samples", "5", "--max-len", "12"]) == 0
     assert (tmp_path / "c" / "packed" / "original.npz").is_file()

@@ -12,8 +12,10 @@
 //
 // In float32 on a CPU with AVX-512 (namespace fast, the default) the products are this file's
 // own register-tiled kernels instead, computing only the rows whose sequence is still running,
-// with the element-wise step (and the forward's tanh) in their epilogue; the loops above serve
-// float64, bfloat16 products and other CPUs.
+// with the element-wise step (and the forward's tanh) in their epilogue. With bfloat16
+// products (--precision bf16) on a CPU with AMX-BF16 the same loops take y @ V, g @ V^T and the
+// weight gradient as tile products (namespace fast::amx: bfloat16 operands, float32 sums). The
+// loops above serve float64, bfloat16 products without AMX and other CPUs.
 #include <torch/extension.h>
 #include <ATen/Parallel.h>
 
