@@ -381,8 +381,8 @@ void outer_add(float* C, const float* Y, const float* G, int64_t H, int64_t n) {
 // --precision bf16 on a CPU with AMX-BF16: each step's rows (running slots) are rounded to
 // bfloat16 (nearest even) and multiplied with V (or V^T) rounded once per call, summed in
 // float32 by the tiles (TDPBF16PS) and handed to the same epilogue as the float32 kernels; the
-// weight gradient stays the float32 outer_add. Tiles 0-3 hold C (2 x 2 blocks of 16 rows x 16
-// columns), 4-5 the rows (16 x 32 bf16), 6-7 V (16 pairs x 16 columns).
+// weight gradient is a tile product too (WeightGrad). Tiles 0-3 hold C (2 x 2 blocks of 16 rows
+// x 16 columns), 4-5 the rows (16 x 32 bf16), 6-7 V (16 pairs x 16 columns).
 namespace amx {
 
 inline bool usable() {  // Linux hands out the tile state on request (once per process)
@@ -604,7 +604,7 @@ class WeightGrad {
 
  private:
   static constexpr int64_t kCap = 256;           // (step, row) pairs per chunk, a multiple of 32
-  static constexpr int64_t kStride = kCap + 16;  // yt's row stride (16 of slack for the last gather block)
+  static constexpr int64_t kStride = kCap + 16;  // yt's row stride (16 of slack: a step writes whole blocks of 16 rows)
   int64_t K_, H_, Hp_;
   std::vector<uint16_t> yt_, gv_;
   std::vector<float> acc_;
