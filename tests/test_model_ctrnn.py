@@ -221,7 +221,7 @@ def test_bf16_products_are_the_recurrence_in_bfloat16(with_last, tiled, B, H, mo
     # tiled on a CPU with AMX-BF16: the tile products (float32 sums, the rows still running,
     # 1-2 tiles of 16 rows per block of 32); else ATen's bfloat16 bmm (sums rounded too)
     monkeypatch.setattr(fused, "NATIVE_TILED", tiled)
-    float_sums = tiled and fused.native.load().has_amx()
+    float_sums = tiled and fused.native_available() and fused.native.load().has_amx()
     g = torch.Generator().manual_seed(5)
     steps, K, I = 70, 3, 5  # 70 steps cross the 16-step weight-gradient chunks
     x = torch.randn(steps, K, B, I, generator=g)
