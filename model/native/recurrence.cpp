@@ -425,17 +425,6 @@ struct Tiles {
   ~Tiles() { _tile_release(); }
 };
 
-// bfloat16 (nearest even) of n floats
-inline void to_bf16_row(uint16_t* out, const float* in, int64_t n) {
-  int64_t i = 0;
-  for (; i + 16 <= n; i += 16)
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + i), (__m256i)_mm512_cvtneps_pbh(_mm512_loadu_ps(in + i)));
-  if (i < n) {
-    const __mmask16 m = tail_mask(n - i);
-    _mm256_mask_storeu_epi16(out + i, m, (__m256i)_mm512_cvtneps_pbh(_mm512_maskz_loadu_ps(m, in + i)));
-  }
-}
-
 // Scratch of one thread: 32 rows in bfloat16 [32, Hp] (the padding columns stay zero) and
 // their products [32, Hp] in float32
 struct Scratch {
@@ -452,7 +441,7 @@ void rows_times(const float* A, const uint16_t* Mv, int64_t H, int64_t n, Scratc
   const int64_t Hp = s.Hp;
   for (int64_t m0 = 0; m0 < n; m0 += 32) {
     const int64_t rows = std::min<int64_t>(32, n - m0);
-    for (int64_t i = 0; i < rows; ++i) to_bf16_row(s.rows.data() + i * Hp, A + (m0 + i) * H, H);
+    for (int64_t i = 0; i < rows; ++i) to_bf16(s.rows.data() + i * Hp, A + (m0 + i) * H, H);
     const bool two = rows > 16;
     for (int64_t n0 = 0; n0 < Hp; n0 += 32) {
       _tile_zero(0);
@@ -612,12 +601,12 @@ class WeightGrad {
 };
 
 }  // namespace amx
-#endif
-
-#if defined(NICO_AMX)
-using PackedV = amx::Packed;
 #else
-using PackedV = void;
+namespace amx {
+struct Packed {  // no tiles in this build: bf16 never takes the tiled path, so never made
+  Packed(const float*, int64_t, int64_t) {}
+};
+}  // namespace amx
 #endif
 
 // The products of one parallel chunk of networks with M [K, H, H]: the float32 kernels, or
@@ -636,7 +625,7 @@ struct Products {
     }
   }
 #else
-  Products(const float* M_, int64_t H_, const void*) : M(M_), H(H_) {}
+  Products(const float* M_, int64_t H_, const amx::Packed*) : M(M_), H(H_) {}
 #endif
   // epi(i, column, acc, mask) of the first n rows of A [., H] times network k's M
   template <class Epi>
@@ -703,7 +692,7 @@ inline __mmask16 input_mask(int64_t col, int64_t I, __mmask16 m) {  // lanes col
 // the running slots (the states of rows that ended are left as they were: never read).
 void forward_loop(const at::Tensor& xc, const at::Tensor& cxc, const at::Tensor& cbc,
                   const at::Tensor& ac, const at::Tensor& Vc, const at::Tensor& z0c, at::Tensor& Z,
-                  at::Tensor& Y, const Slots& sl, const PackedV* packed) {
+                  at::Tensor& Y, const Slots& sl, const amx::Packed* packed) {
   const int64_t T = Z.size(0), K = sl.K, B = sl.B, H = Z.size(3), I = xc.size(3), KBH = K * B * H;
   const float *x = I ? xc.data_ptr<float>() : nullptr, *cx = cxc.data_ptr<float>();
   const float *cb = cbc.data_ptr<float>(), *a = ac.data_ptr<float>(), *V = Vc.data_ptr<float>();
@@ -746,7 +735,7 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
                    const at::Tensor& Y, const at::Tensor& ac, const at::Tensor& Vt,
                    const float* z0s, const Slots& sl, bool all_states, at::Tensor& g,
                    at::Tensor& nxt, at::Tensor& grad_V, at::Tensor& grad_a, at::Tensor& grad_cb,
-                   at::Tensor& grad_cx, const PackedV* packed) {
+                   at::Tensor& grad_cx, const amx::Packed* packed) {
   const int64_t T = Z.size(0), K = sl.K, B = sl.B, H = Z.size(3), I = xc.size(3), KBH = K * B * H;
   const float *gop = go.data_ptr<float>(), *Yp = Y.data_ptr<float>(), *Zp = Z.data_ptr<float>();
   const float *xp = I ? xc.data_ptr<float>() : nullptr, *ap = ac.data_ptr<float>();
@@ -840,6 +829,11 @@ bool amx_ready() {
   return false;
 #endif
 }
+
+// whether a call runs in namespace fast: float32 states, tiled, and bf16 only on the tiles
+bool on_fast_path(bool tiled, const at::Tensor& z0, bool bf16) {
+  return tiled && z0.scalar_type() == at::kFloat && (!bf16 || amx_ready());
+}
 #endif
 
 // Fills Z [T, K, B, H] and Y [T + 1, K, B, H] (contiguous, given by the caller so that their
@@ -855,16 +849,12 @@ at::Tensor forward(const at::Tensor& x, const at::Tensor& cx, const at::Tensor& 
               "Z and Y must be contiguous [T, K, B, H] and [T + 1, K, B, H]");
   TORCH_CHECK(!bf16 || z0.scalar_type() == at::kFloat, "bf16 products need float32 states");
 #if defined(__AVX512F__)
-  if (tiled && z0.scalar_type() == at::kFloat && (!bf16 || amx_ready())) {
+  if (on_fast_path(tiled, z0, bf16)) {
     const bool all_states = last.numel() == 0;
     fast::Slots sl(all_states ? last : last.to(at::kLong).contiguous(), all_states, K, B);
-#if defined(NICO_AMX)
-    std::optional<fast::amx::Packed> packed;
+    std::optional<fast::amx::Packed> packed;  // bf16: V for the tiles
     if (bf16) packed.emplace(Vc.data_ptr<float>(), K, H);
     fast::forward_loop(xc, cxc, cbc, ac, Vc, z0c, Z, Y, sl, packed ? &*packed : nullptr);
-#else
-    fast::forward_loop(xc, cxc, cbc, ac, Vc, z0c, Z, Y, sl, nullptr);
-#endif
     return sl.slot_of_rows();
   }
 #endif
@@ -918,7 +908,7 @@ std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x
   TORCH_CHECK(!bf16 || z0.scalar_type() == at::kFloat, "bf16 products need float32 states");
   at::Tensor Vtb;
 #if defined(__AVX512F__)
-  const bool fast_path = tiled && z0.scalar_type() == at::kFloat && (!bf16 || amx_ready());
+  const bool fast_path = on_fast_path(tiled, z0, bf16);
 #else
   const bool fast_path = false;
 #endif
@@ -930,15 +920,10 @@ std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x
     slots.emplace(last_c, all_states, K, B);
     auto z0s = at::empty_like(z0c);
     slots->permute(z0s.data_ptr<float>(), z0c.data_ptr<float>(), H, false);
-#if defined(NICO_AMX)
-    std::optional<fast::amx::Packed> packed;
+    std::optional<fast::amx::Packed> packed;  // bf16: V^T for the tiles
     if (bf16) packed.emplace(Vt.data_ptr<float>(), K, H);
     fast::backward_loop(go, xc, Z, Y, ac, Vt, z0s.data_ptr<float>(), *slots, all_states, g, nxt,
                         grad_V, grad_a, grad_cb, grad_cx, packed ? &*packed : nullptr);
-#else
-    fast::backward_loop(go, xc, Z, Y, ac, Vt, z0s.data_ptr<float>(), *slots, all_states, g, nxt,
-                        grad_V, grad_a, grad_cb, grad_cx, nullptr);
-#endif
   } else
 #endif
   AT_DISPATCH_FLOATING_TYPES(z0.scalar_type(), "recurrence_backward", [&] {
