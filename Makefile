@@ -10,8 +10,12 @@ STAMP := $(VENV)/.installed-stamp
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/pip install --quiet --upgrade pip
-	$(VENV)/bin/pip install --quiet -e '.[dev]'
+	$(VENV)/bin/pip install --quiet --retries 10 --upgrade pip
+	@# a registry download cut short is retried whole, up to three times
+	@for try in 1 2 3; do \
+	  $(VENV)/bin/pip install --quiet --retries 10 --resume-retries 20 -e '.[dev]' && exit 0; \
+	  echo "make: pip install failed (try $$try of 3)" >&2; sleep 10; \
+	done; exit 1
 	touch $(STAMP)
 
 collect: $(STAMP)
