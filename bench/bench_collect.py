@@ -24,6 +24,7 @@ import resource
 import shutil
 import tempfile
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,7 @@ from collect.sample_writer import synced_rows, write_recording
 from collect.vision_features import fc6_features, load_fc6_model
 from collect.vision_views import sample_fc6
 from nico_sim.actions import ObjectFrame, plan as plan_action
+from nico_sim.backdrop import TableBackdrop
 from nico_sim.cameras import CameraSettings, EyeCameras, TeacherCamera
 from nico_sim.kinematics import ARM_JOINTS
 from nico_sim.recording import RecordingSettings, record_sample
@@ -73,11 +75,13 @@ def profile_stages(stats: pstats.Stats) -> dict[str, float]:
     return out
 
 
-def render_only(settings: CameraSettings, n_frames: int, teacher: bool) -> float:
-    """Seconds to render n_frames of both eyes (+ teacher) in a fresh World, no physics."""
-    with World(seed=0, renderer=settings.renderer) as world:
-        eyes = EyeCameras(world.bc, world.robot, settings, world.marked_spot)
-        cam = TeacherCamera(world.bc, settings) if teacher else None
+def render_only(settings: CameraSettings, n_frames: int, teacher: bool, backdrop: bool = True) -> float:
+    """Seconds to render n_frames of both eyes (+ teacher) in a fresh World, no physics;
+    ``backdrop``: the table drawn once and laid under each frame, as record_sample does."""
+    with World(seed=0, renderer=settings.renderer) as world, ExitStack() as stack:
+        bd = stack.enter_context(TableBackdrop(world.bc, world.table)) if backdrop else None
+        eyes = EyeCameras(world.bc, world.robot, settings, world.marked_spot, bd)
+        cam = TeacherCamera(world.bc, settings, backdrop=bd) if teacher else None
         t = time.perf_counter()
         for _ in range(n_frames):
             eyes.render("left")
@@ -160,11 +164,12 @@ def main() -> None:
                 write_recording(plan.out / f"repeat{r}", job, rec, settings, fc6_model=None)
                 t_write = max(0.0, time.perf_counter() - t - t_mfcc - t_sm)  # the files alone
                 t_floor = render_only(cam, n, teacher=True)
+                t_full = render_only(cam, n, teacher=True, backdrop=False)
                 s = rec.seconds
                 box = s.get("box", 0.0)  # older recordings counted the box in "render"
                 whole = s["physics"] + s["render"] + box + s["audio"] + t_mfcc + t_sm + t_write
                 reps.append(dict(physics=s["physics"], render=s["render"], box=box, audio=s["audio"], mfcc=t_mfcc,
-                                 sm=t_sm, write=t_write, whole=whole, floor=t_floor))
+                                 sm=t_sm, write=t_write, whole=whole, floor=t_floor, full=t_full))
             t = time.perf_counter()  # production: the written folder's view, decoded and cropped
             sample_fc6(model, layout.sample_dir(plan.out / f"repeat{args.repeats - 1}", job.action, job.sample_number),
                        plan.vision())
@@ -173,10 +178,11 @@ def main() -> None:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    cols = ("frames", "physics", "render", "box", "audio", "mfcc", "sm", "vgg", "write", "whole", "floor")
+    cols = ("frames", "physics", "render", "box", "audio", "mfcc", "sm", "vgg", "write", "whole", "floor", "full")
     print(f"per sample at {args.resolution} (tiny renderer, teacher camera on), VGG input {args.vgg_size} px, "
           f"1 torch thread; seconds, least of {args.repeats} repeat(s) each (whole = all but VGG; "
-          f"floor = render-only loop of the same frames)")
+          f"floor = render-only loop of the same frames, the table laid under each frame as recording does; "
+          f"full = the same loop drawing the table in every frame, as recording did before session 10)")
     print(f"{'sample':28s} " + " ".join(f"{c:>8s}" for c in cols) + "   ratio")
     for r in rows:
         print(f"{r['sample']:28s} " + " ".join(f"{r[c]:8.2f}" if c != "frames" else f"{r[c]:8d}" for c in cols)

@@ -4,7 +4,8 @@ Per resolution: both eyes (right with its segmentation mask) plus the teacher ca
 the ground-truth box of a test object in the right eye. Floor: one bare
 ``getCameraImage`` call of the same size on the same scene with the renderer under test
 (default arguments, segmentation included), so "ratio" says how far a frame's three
-images cost above three bare calls. In an "egl" client the plugin draws every image.
+images cost above three bare calls; "backdrop": the same frame with the table drawn once and
+laid under it, as record_sample does (tiny only). In an "egl" client the plugin draws every image.
 Prints figures; asserts nothing.
 
     python bench/bench_render.py [--renderer tiny|egl] [--frames N]
@@ -20,6 +21,7 @@ import pybullet as p
 from nico_sim import cameras as cam
 from nico_sim import renderers
 from nico_sim import world as world_module
+from nico_sim.backdrop import TableBackdrop
 from nico_sim.world import World
 
 SIZES = ((64, 48), (128, 96), (160, 128), (cam.DEFAULT_WIDTH, cam.DEFAULT_HEIGHT), (256, 192), (320, 240))
@@ -59,7 +61,7 @@ def main() -> None:
         print(f"renderer {args.renderer}; floor: bare getCameraImage of the same size, same renderer, defaults")
         totals = {}
         print(f"{'size':>9} {'floor ms':>9} {'left':>7} {'right+seg':>9} {'teacher':>8} {'box':>6} "
-              f"{'frame ms':>9} {'ratio':>6}")
+              f"{'frame ms':>9} {'ratio':>6} {'backdrop':>9} {'ratio':>6}")
         for width, height in SIZES:
             settings = cam.CameraSettings(width, height, renderer=args.renderer)
             eyes = cam.EyeCameras(bc, w.robot, settings, w.marked_spot)
@@ -80,8 +82,14 @@ def main() -> None:
 
             total = _ms(one_frame, args.frames)
             totals[(width, height)] = total
+            laid = float("nan")
+            if args.renderer == "tiny":  # the table drawn once and laid under each frame, as record_sample does
+                with TableBackdrop(bc, w.table) as bd:
+                    eyes = cam.EyeCameras(bc, w.robot, settings, w.marked_spot, bd)
+                    teacher = cam.TeacherCamera(bc, teacher.settings, backdrop=bd)
+                    laid = _ms(one_frame, args.frames)
             print(f"{width:>4}x{height:<4} {floor:9.2f} {left:7.2f} {right:9.2f} {tea:8.2f} {box_ms:6.2f} "
-                  f"{total:9.2f} {total / (3 * floor):6.2f}")
+                  f"{total:9.2f} {total / (3 * floor):6.2f} {laid:9.2f} {laid / (3 * floor):6.2f}")
         settings = cam.CameraSettings(renderer=args.renderer, shadow=True)
         eyes = cam.EyeCameras(bc, w.robot, settings, w.marked_spot)
         plain = cam.EyeCameras(bc, w.robot, cam.CameraSettings(renderer=args.renderer), w.marked_spot)

@@ -41,6 +41,7 @@ from . import urdf_builder as ub
 from ._pybullet import p
 from .camera_geometry import EYES, FAR, NEAR, CameraView, Rect, check_eye, check_rect, crop, eye_pose, eye_pose_at
 from .ground_truth import Box, OutlineCache, box_in_mask, project_silhouette
+from .backdrop import TableBackdrop
 from .renderers import LIGHT, PYBULLET_RENDERER, check_renderer_name, renderer_in_use
 
 DEFAULT_WIDTH, DEFAULT_HEIGHT = 192, 144
@@ -201,25 +202,34 @@ class Frame:
     camera: CameraView
 
 
+def check_backdrop(backdrop: TableBackdrop | None, settings: CameraSettings) -> None:
+    """A ValueError unless a table backdrop (if any) draws the same pixels under these settings."""
+    if backdrop is not None and (settings.renderer != "tiny" or settings.shadow):
+        raise ValueError(f"a table backdrop needs renderer 'tiny' without shadows (the table's pixels must not depend "
+                         f"on the rest of the scene); got renderer {settings.renderer!r}, shadow {settings.shadow}")
+
+
 def render_frame(bc, camera: CameraView, settings: CameraSettings, segmentation: bool = False,
-                 out: np.ndarray | None = None) -> Frame:
+                 out: np.ndarray | None = None, backdrop: TableBackdrop | None = None) -> Frame:
     """Render one frame with the settings' renderer and the fixed lighting.
 
     ``out``: a C-contiguous uint8 [H, W, 3] array to write the colour image into (say one
-    slot of a clip being recorded); the frame's ``rgb`` is then that array.
+    slot of a clip being recorded); the frame's ``rgb`` is then that array. ``backdrop``:
+    the scene's table is drawn from it instead (same pixels, see ``nico_sim.backdrop``).
     """
     view, proj = camera.pybullet_matrices()
     flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
-    w, h, rgba, _depth, seg = bc.getCameraImage(
-        camera.width, camera.height, view, proj, shadow=int(settings.shadow),
-        renderer=PYBULLET_RENDERER[settings.renderer], flags=flags, **LIGHT,
-    )
+    render_kw = dict(shadow=int(settings.shadow), renderer=PYBULLET_RENDERER[settings.renderer], **LIGHT)
+    w, h, rgba, depth, seg = bc.getCameraImage(camera.width, camera.height, view, proj, flags=flags, **render_kw)
     rgba = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4))
+    if segmentation:
+        seg = np.array(seg, dtype=np.int32).reshape(h, w)
+    if backdrop is not None:
+        backdrop.lay_under(view, proj, w, h, render_kw, rgba, np.asarray(depth), seg if segmentation else None)
     rgb = cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB, dst=out)  # drops alpha, 40x faster than a numpy slice copy
     if out is not None and rgb is not out:
         raise ValueError(f"out of shape {out.shape}, {out.dtype}: need a C-contiguous uint8 array of shape {(h, w, 3)}")
-    mask = np.array(seg, dtype=np.int32).reshape(h, w) if segmentation else None
-    return Frame(rgb, mask, camera)
+    return Frame(rgb, seg if segmentation else None, camera)
 
 
 class EyeCameras:
@@ -230,10 +240,12 @@ class EyeCameras:
     """
 
     def __init__(self, bc, robot, settings: CameraSettings | None = None,
-                 marked_spot: Sequence[float] | None = None):
+                 marked_spot: Sequence[float] | None = None, backdrop: TableBackdrop | None = None):
         settings = CameraSettings() if settings is None else settings
+        check_backdrop(backdrop, settings)
         self.bc = bc
         self.robot = robot
+        self.backdrop = backdrop
         self.renderer_info = renderer_in_use(bc, settings.renderer)
         if settings.table_crops is None:
             settings = settings.with_table_crops(robot, marked_spot)
@@ -249,7 +261,7 @@ class EyeCameras:
         """One eye's frame now; segmentation defaults to True for the right eye only
         (``out``: see ``render_frame``)."""
         seg = (which == "right") if segmentation is None else bool(segmentation)
-        return render_frame(self.bc, self.camera(which), self.settings, seg, out)
+        return render_frame(self.bc, self.camera(which), self.settings, seg, out, self.backdrop)
 
     def render_all(self) -> dict[str, Frame]:
         """Both eyes' frames now: {"left": ..., "right": ...}."""
@@ -275,9 +287,11 @@ class TeacherCamera:
     """The caregiver's view from across the table: robot, table and marked spot."""
 
     def __init__(self, bc, settings: CameraSettings | None = None, eye: Sequence[float] = TEACHER_EYE,
-                 target: Sequence[float] = TEACHER_TARGET):
+                 target: Sequence[float] = TEACHER_TARGET, backdrop: TableBackdrop | None = None):
         settings = CameraSettings(fov_deg=TEACHER_FOV_DEG) if settings is None else settings
+        check_backdrop(backdrop, settings)
         self.bc = bc
+        self.backdrop = backdrop
         self.settings = settings
         self.renderer_info = renderer_in_use(bc, settings.renderer)
         eye, target = np.asarray(eye, float), np.asarray(target, float)
@@ -289,7 +303,7 @@ class TeacherCamera:
         self.view = CameraView.looking("teacher", settings, eye, forward, (0.0, 0.0, 1.0))
 
     def render(self, segmentation: bool = False, out: np.ndarray | None = None) -> Frame:
-        return render_frame(self.bc, self.view, self.settings, segmentation, out)
+        return render_frame(self.bc, self.view, self.settings, segmentation, out, self.backdrop)
 
     def record(self) -> dict:
         return {**self.settings.as_record(), "eye": self.eye.tolist(), "target": self.target.tolist(),

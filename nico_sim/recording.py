@@ -10,10 +10,12 @@ the first camera frame, as EMIL's recorder started audio before vision.
 from __future__ import annotations
 
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .backdrop import TableBackdrop
 from .camera_geometry import EYES
 from .cameras import CameraSettings, EyeCameras, TeacherCamera
 from .clip import Clip
@@ -31,6 +33,9 @@ class RecordingSettings:
     camera: CameraSettings = field(default_factory=CameraSettings)
     teacher: bool = True  # render the caregiver's view too
     audio: bool = True
+    # draw the table once per camera and lay it under each frame (same pixels, half the
+    # shading; TinyRenderer without shadows only, elsewhere off): nico_sim.backdrop
+    table_backdrop: bool = True
 
 
 @dataclass
@@ -53,9 +58,12 @@ def record_sample(object_name: str, action: str, seed: int, settings: RecordingS
     """Record ``action`` on ``object_name`` with the given trial seed."""
     settings = settings or RecordingSettings()
     t_start = time.perf_counter()
-    with World(seed=0, renderer=settings.camera.renderer) as world:
-        eyes = EyeCameras(world.bc, world.robot, settings.camera, world.marked_spot)
-        teacher = TeacherCamera(world.bc, settings.camera) if settings.teacher else None
+    with World(seed=0, renderer=settings.camera.renderer) as world, ExitStack() as stack:
+        backdrop = None
+        if settings.table_backdrop and settings.camera.renderer == "tiny" and not settings.camera.shadow:
+            backdrop = stack.enter_context(TableBackdrop(world.bc, world.table))
+        eyes = EyeCameras(world.bc, world.robot, settings.camera, world.marked_spot, backdrop)
+        teacher = TeacherCamera(world.bc, settings.camera, backdrop=backdrop) if settings.teacher else None
         shape = (settings.camera.height, settings.camera.width)
         left, right, teach = Clip(*shape), Clip(*shape), Clip(*shape)
         boxes = []

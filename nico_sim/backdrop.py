@@ -1,0 +1,109 @@
+"""The table drawn once per camera and laid under every frame: TinyRenderer's shading saved.
+
+The table never moves and the cameras stand still during an episode (the eyes follow the
+head, which holds its pose to the bit), yet TinyRenderer shades the table top again in
+every frame: half the pixels of an eye frame. ``TableBackdrop`` hides the scene's table
+(alpha 0: TinyRenderer then draws none of it) and keeps a second, private DIRECT client
+holding only the table, posed the same. For each camera it renders that table once
+(colour, depth, segmentation) and caches it by the exact view and projection; every frame
+then renders only what moves and takes the table's pixel wherever the table is nearer.
+
+Same pixels as drawing the table with the scene: TinyRenderer draws the table first (it is
+the scene's first body) and a later fragment wins a depth tie, so the table shows exactly
+where its depth is strictly nearer than what the rest of the scene drew there. Its
+segmentation id is the scene's table id. (TinyRenderer itself is not bit-repeatable: the
+same frame rendered twice differs in a few pixels per thousand frames by one colour step;
+the composite differs from a full render by the same amount, nothing more; see the tests.)
+
+Only for the ``"tiny"`` renderer: the EGL plugin draws alpha differently.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import urdf_builder as ub
+from ._pybullet import BulletClient, c_output_silenced, p
+
+
+class TableBackdrop:
+    """The scene's table hidden in ``bc`` and drawn from a private client instead.
+
+    ``lay_under(view, proj, width, height, render_kw, rgba, depth, seg)`` puts the table into
+    a frame rendered without it. ``close()`` shows the scene's table again and drops the
+    private client; the backdrop is also a context manager.
+    """
+
+    def __init__(self, bc, table: int):
+        self.bc = bc
+        self.table = int(table)
+        with c_output_silenced():
+            self._own = BulletClient(connection_mode=p.DIRECT)
+        self._own_table = self._own.loadURDF(str(ub.TABLE_URDF), useFixedBase=True)
+        pos, orn = bc.getBasePositionAndOrientation(self.table)
+        self._own.resetBasePositionAndOrientation(self._own_table, pos, orn)
+        self._colours = self._shape_colours(bc, self.table)
+        if self._shape_colours(self._own, self._own_table) != self._colours:
+            self._own.disconnect()
+            raise ValueError(f"body {table} is not the table of {ub.TABLE_URDF.name} as loaded (its visual shapes differ)")
+        self._cache: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._set_alpha(hidden=True)
+        self._closed = False
+
+    @staticmethod
+    def _shape_colours(bc, body: int) -> list[tuple[int, int, tuple[float, ...]]]:
+        """(link, shape index within the link, rgba) of each visual shape."""
+        out, seen = [], {}
+        for shape in bc.getVisualShapeData(body):
+            link = shape[1]
+            out.append((link, seen.get(link, 0), tuple(shape[7])))
+            seen[link] = seen.get(link, 0) + 1
+        return out
+
+    def _set_alpha(self, hidden: bool) -> None:
+        for link, index, rgba in self._colours:
+            colour = [*rgba[:3], 0.0] if hidden else list(rgba)
+            self.bc.changeVisualShape(self.table, link, shapeIndex=index, rgbaColor=colour)
+
+    def layer(self, view: list[float], proj: list[float], width: int, height: int,
+              render_kw: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The table alone from this camera: rgba uint8 [H, W, 4], depth float32 [H, W],
+        segmentation int32 [H, W] (the scene's table id, -1 elsewhere); cached."""
+        if self._closed:
+            raise RuntimeError("this TableBackdrop is closed")
+        key = (width, height, tuple(view), tuple(proj), tuple(sorted(render_kw.items())))
+        hit = self._cache.get(key)
+        if hit is None:
+            w, h, rgba, depth, seg = self._own.getCameraImage(width, height, view, proj, flags=0, **render_kw)
+            rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
+            depth = np.asarray(depth, dtype=np.float32).reshape(h, w)
+            seg = np.where(np.asarray(seg).reshape(h, w) == self._own_table, self.table, -1).astype(np.int32)
+            for a in (rgba, depth, seg):
+                a.flags.writeable = False
+            hit = self._cache[key] = (rgba, depth, seg)
+        return hit
+
+    def lay_under(self, view: list[float], proj: list[float], width: int, height: int, render_kw: dict,
+                  rgba: np.ndarray, depth: np.ndarray, seg: np.ndarray | None) -> None:
+        """Put the table into a frame rendered without it, in place: rgba [H, W, 4] uint8,
+        depth [H, W] and, if given, seg [H, W], all as getCameraImage returned them."""
+        t_rgba, t_depth, t_seg = self.layer(view, proj, width, height, render_kw)
+        nearer = t_depth < depth.reshape(height, width)
+        np.copyto(rgba, t_rgba, where=nearer[..., None])
+        if seg is not None:
+            np.copyto(seg, t_seg, where=nearer)
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._cache.clear()
+            try:
+                self._set_alpha(hidden=False)
+            except p.error:  # the scene's client is already gone
+                pass
+            self._own.disconnect()
+
+    def __enter__(self) -> "TableBackdrop":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

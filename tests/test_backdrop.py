@@ -1,0 +1,72 @@
+"""The table drawn once and laid under each frame gives the frames of drawing it every time."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nico_sim import cameras as cam
+from nico_sim.backdrop import TableBackdrop
+from nico_sim.kinematics import ARM_JOINTS
+from nico_sim.world import World
+
+from test_cameras import add_box, box_on_spot
+
+SETTINGS = cam.CameraSettings(width=96, height=72)
+
+
+def _frames(with_backdrop: bool) -> list[np.ndarray]:
+    """Both eyes and the teacher (colour and segmentation) at three arm poses, with a box
+    on the marked spot and a box sunk halfway into the table top."""
+    with World(seed=0) as w:
+        box_on_spot(w)
+        add_box(w.bc, w.marked_spot + np.array([-0.08, 0.09, 0.0]), mass=0.0)  # half of it under the top
+        bd = TableBackdrop(w.bc, w.table) if with_backdrop else None
+        eyes = cam.EyeCameras(w.bc, w.robot, SETTINGS, w.marked_spot, bd)
+        teacher = cam.TeacherCamera(w.bc, SETTINGS, backdrop=bd)
+        home = w.robot.joint_angles(ARM_JOINTS)
+        out = []
+        for lift in (0.0, -0.35, -0.7):  # the hand rises from the table and sweeps over it
+            for joint, q in zip(ARM_JOINTS, home):
+                w.robot.command(joint, float(q) + (lift if joint == "r_shoulder_y" else 0.0))
+            w.step(60)
+            for frame in (eyes.render("left", segmentation=True), eyes.render("right"), teacher.render(segmentation=True)):
+                out += [frame.rgb.copy(), frame.seg.copy()]
+        if bd is not None:
+            bd.close()
+        return out
+
+
+def test_frames_with_the_table_laid_under_equal_frames_that_draw_it():
+    drawn, laid = _frames(False), _frames(True)
+    assert len(drawn) == len(laid) == 18
+    for i, (a, b) in enumerate(zip(drawn, laid)):
+        assert a.shape == b.shape and np.array_equal(a, b), f"image {i} differs in {int((a != b).sum())} values"
+    # the scene really had the table in front of other things: the teacher sees the robot's
+    # legs and the sunk box partly behind it, and the arm in front of it
+    teacher_seg = drawn[5]
+    assert {0, 1, 2, 3} <= set(np.unique(teacher_seg).tolist())
+
+
+def test_the_scene_table_is_hidden_while_the_backdrop_is_open_and_shown_after():
+    with World(seed=0) as w:
+        eyes = cam.EyeCameras(w.bc, w.robot, SETTINGS, w.marked_spot)
+        assert w.table in np.unique(eyes.render("right").seg)
+        with TableBackdrop(w.bc, w.table) as bd:
+            assert w.table not in np.unique(eyes.render("right").seg)  # the scene alone
+            laid = cam.EyeCameras(w.bc, w.robot, SETTINGS, w.marked_spot, bd).render("right")
+            assert w.table in np.unique(laid.seg)
+        assert w.table in np.unique(eyes.render("right").seg)
+        with pytest.raises(RuntimeError, match="closed"):
+            bd.layer(*eyes.camera("right").pybullet_matrices(), 96, 72, {})
+
+
+def test_a_backdrop_is_refused_where_it_would_change_pixels():
+    with World(seed=0) as w:
+        with pytest.raises(ValueError, match="not the table"):
+            TableBackdrop(w.bc, w.robot_id)
+        with TableBackdrop(w.bc, w.table) as bd:
+            for settings in (cam.CameraSettings(shadow=True), cam.CameraSettings(renderer="egl")):
+                with pytest.raises(ValueError, match="renderer 'tiny' without shadows"):
+                    cam.EyeCameras(w.bc, w.robot, settings, w.marked_spot, bd)
+                with pytest.raises(ValueError, match="renderer 'tiny' without shadows"):
+                    cam.TeacherCamera(w.bc, settings, backdrop=bd)
