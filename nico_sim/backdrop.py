@@ -10,27 +10,47 @@ then renders only what moves and takes the table's pixel wherever the table is n
 
 Same pixels as drawing the table with the scene: TinyRenderer draws the table first (it is
 the scene's first body) and a later fragment wins a depth tie, so the table shows exactly
-where its depth is strictly nearer than what the rest of the scene drew there. Its
-segmentation id is the scene's table id. (TinyRenderer itself is not bit-repeatable: the
-same frame rendered twice differs in a few pixels per thousand frames by one colour step;
-the composite differs from a full render by the same amount, nothing more; see the tests.)
+where its depth is nearer than what the rest of the scene drew there. Its segmentation id
+is the scene's table id. The one exception is a near tie: getCameraImage returns depth
+rounded from the depth buffer, so where the table and something touching it (an object's
+face resting on the top) lie within a few float steps of each other the returned depths
+cannot tell which one TinyRenderer kept. A frame with such a pixel (``TIE_DEPTH``) is drawn
+again with the table shown (``table_shown``), as before. Of three default samples with
+flat objects lying on the table, 2, 20 and 204 of their 1800, 1830 and 1578 frames were
+(the 204 nearly all teacher frames of the blue tissues).
+
+A corpus then holds the pixels it held before, but for TinyRenderer's own noise: it keeps
+some state between calls (the same view rendered twice in a row differs in 3-4 pixels per
+500 frames by one colour step), and a frame drawn again changes what later frames inherit,
+so samples with redrawn frames may differ from the old code's in a few pixels by one step.
+Frames, boxes and segmentation of a sample without redraws are identical
+(tests/test_backdrop.py, tests/test_recording_identity.py).
 
 Only for the ``"tiny"`` renderer: the EGL plugin draws alpha differently.
 """
 from __future__ import annotations
+
+from contextlib import contextmanager
+from typing import Iterator
 
 import numpy as np
 
 from . import urdf_builder as ub
 from ._pybullet import BulletClient, c_output_silenced, p
 
+# Returned depths (0 near .. 1 far) this close are a tie the composite cannot settle: 4 float
+# steps at 1.0, 8 at 0.5-1 (measured: every differing pixel lay within 1 step)
+TIE_DEPTH = 4 * float(np.spacing(np.float32(1.0)))
+
 
 class TableBackdrop:
     """The scene's table hidden in ``bc`` and drawn from a private client instead.
 
     ``lay_under(view, proj, width, height, render_kw, rgba, depth, seg)`` puts the table into
-    a frame rendered without it. ``close()`` shows the scene's table again and drops the
-    private client; the backdrop is also a context manager.
+    a frame rendered without it, or says the frame must be drawn with the table
+    (``table_shown()``). ``laid`` and ``redrawn`` count the frames of each kind. ``close()``
+    shows the scene's table again and drops the private client; the backdrop is also a
+    context manager.
     """
 
     def __init__(self, bc, table: int):
@@ -48,6 +68,8 @@ class TableBackdrop:
         self._cache: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._set_alpha(hidden=True)
         self._closed = False
+        self.laid = 0
+        self.redrawn = 0
 
     @staticmethod
     def _shape_colours(bc, body: int) -> list[tuple[int, int, tuple[float, ...]]]:
@@ -83,14 +105,31 @@ class TableBackdrop:
         return hit
 
     def lay_under(self, view: list[float], proj: list[float], width: int, height: int, render_kw: dict,
-                  rgba: np.ndarray, depth: np.ndarray, seg: np.ndarray | None) -> None:
+                  rgba: np.ndarray, depth: np.ndarray, seg: np.ndarray | None) -> bool:
         """Put the table into a frame rendered without it, in place: rgba [H, W, 4] uint8,
-        depth [H, W] and, if given, seg [H, W], all as getCameraImage returned them."""
+        depth [H, W] and, if given, seg [H, W], all as getCameraImage returned them. False
+        (nothing changed) where a near tie leaves the frame to be drawn with the table."""
         t_rgba, t_depth, t_seg = self.layer(view, proj, width, height, render_kw)
-        nearer = t_depth < depth.reshape(height, width)
+        depth = depth.reshape(height, width)
+        gap = t_depth - depth
+        if ((np.abs(gap) <= TIE_DEPTH) & (depth < 1.0)).any():  # where both are empty (1.0) nothing is tied
+            self.redrawn += 1
+            return False
+        nearer = gap < 0
         np.copyto(rgba, t_rgba, where=nearer[..., None])
         if seg is not None:
             np.copyto(seg, t_seg, where=nearer)
+        self.laid += 1
+        return True
+
+    @contextmanager
+    def table_shown(self) -> Iterator[None]:
+        """The scene's table drawn again meanwhile (for a frame with a near tie)."""
+        self._set_alpha(hidden=False)
+        try:
+            yield
+        finally:
+            self._set_alpha(hidden=True)
 
     def close(self) -> None:
         if not self._closed:

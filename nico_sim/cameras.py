@@ -220,16 +220,20 @@ def render_frame(bc, camera: CameraView, settings: CameraSettings, segmentation:
     view, proj = camera.pybullet_matrices()
     flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
     render_kw = dict(shadow=int(settings.shadow), renderer=PYBULLET_RENDERER[settings.renderer], **LIGHT)
-    w, h, rgba, depth, seg = bc.getCameraImage(camera.width, camera.height, view, proj, flags=flags, **render_kw)
-    rgba = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4))
-    if segmentation:
-        seg = np.array(seg, dtype=np.int32).reshape(h, w)
-    if backdrop is not None:
-        backdrop.lay_under(view, proj, w, h, render_kw, rgba, np.asarray(depth), seg if segmentation else None)
+
+    def draw():
+        w, h, rgba, depth, seg = bc.getCameraImage(camera.width, camera.height, view, proj, flags=flags, **render_kw)
+        rgba = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4))
+        return w, h, rgba, np.asarray(depth), np.array(seg, dtype=np.int32).reshape(h, w) if segmentation else None
+
+    w, h, rgba, depth, seg = draw()
+    if backdrop is not None and not backdrop.lay_under(view, proj, w, h, render_kw, rgba, depth, seg):
+        with backdrop.table_shown():
+            w, h, rgba, depth, seg = draw()
     rgb = cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB, dst=out)  # drops alpha, 40x faster than a numpy slice copy
     if out is not None and rgb is not out:
         raise ValueError(f"out of shape {out.shape}, {out.dtype}: need a C-contiguous uint8 array of shape {(h, w, 3)}")
-    return Frame(rgb, seg if segmentation else None, camera)
+    return Frame(rgb, seg, camera)
 
 
 class EyeCameras:
