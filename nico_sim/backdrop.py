@@ -41,6 +41,7 @@ from ._pybullet import BulletClient, c_output_silenced, p
 # Returned depths (0 near .. 1 far) this close are a tie the composite cannot settle: 4 float
 # steps at 1.0, 8 at 0.5-1 (measured: every differing pixel lay within 1 step)
 TIE_DEPTH = 4 * float(np.spacing(np.float32(1.0)))
+LAYERS_KEPT = 16  # table layers cached (a recording uses 3; a moving head makes new ones)
 
 
 class TableBackdrop:
@@ -101,6 +102,8 @@ class TableBackdrop:
             seg = np.where(np.asarray(seg).reshape(h, w) == self._own_table, self.table, -1).astype(np.int32)
             for a in (rgba, depth, seg):
                 a.flags.writeable = False
+            if len(self._cache) >= LAYERS_KEPT:
+                del self._cache[next(iter(self._cache))]  # the oldest
             hit = self._cache[key] = (rgba, depth, seg)
         return hit
 

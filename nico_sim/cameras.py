@@ -39,9 +39,9 @@ import numpy as np
 
 from . import urdf_builder as ub
 from ._pybullet import p
+from .backdrop import TableBackdrop
 from .camera_geometry import EYES, FAR, NEAR, CameraView, Rect, check_eye, check_rect, crop, eye_pose, eye_pose_at
 from .ground_truth import Box, OutlineCache, box_in_mask, project_silhouette
-from .backdrop import TableBackdrop
 from .renderers import LIGHT, PYBULLET_RENDERER, check_renderer_name, renderer_in_use
 
 DEFAULT_WIDTH, DEFAULT_HEIGHT = 192, 144
