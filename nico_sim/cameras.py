@@ -202,9 +202,15 @@ class Frame:
     camera: CameraView
 
 
+def backdrop_allowed(settings: CameraSettings) -> bool:
+    """Whether a table backdrop draws the same pixels under these settings (TinyRenderer, no
+    shadows: the table's pixels must not depend on the rest of the scene)."""
+    return settings.renderer == "tiny" and not settings.shadow
+
+
 def check_backdrop(backdrop: TableBackdrop | None, settings: CameraSettings) -> None:
     """A ValueError unless a table backdrop (if any) draws the same pixels under these settings."""
-    if backdrop is not None and (settings.renderer != "tiny" or settings.shadow):
+    if backdrop is not None and not backdrop_allowed(settings):
         raise ValueError(f"a table backdrop needs renderer 'tiny' without shadows (the table's pixels must not depend "
                          f"on the rest of the scene); got renderer {settings.renderer!r}, shadow {settings.shadow}")
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from .backdrop import TableBackdrop
 from .camera_geometry import EYES
-from .cameras import CameraSettings, EyeCameras, TeacherCamera
+from .cameras import CameraSettings, EyeCameras, TeacherCamera, backdrop_allowed
 from .clip import Clip
 from .episode import EpisodeRecord, run_episode
 from .ground_truth import Box
@@ -60,7 +60,7 @@ def record_sample(object_name: str, action: str, seed: int, settings: RecordingS
     t_start = time.perf_counter()
     with World(seed=0, renderer=settings.camera.renderer) as world, ExitStack() as stack:
         backdrop = None
-        if settings.table_backdrop and settings.camera.renderer == "tiny" and not settings.camera.shadow:
+        if settings.table_backdrop and backdrop_allowed(settings.camera):
             backdrop = stack.enter_context(TableBackdrop(world.bc, world.table))
         eyes = EyeCameras(world.bc, world.robot, settings.camera, world.marked_spot, backdrop)
         teacher = TeacherCamera(world.bc, settings.camera, backdrop=backdrop) if settings.teacher else None
