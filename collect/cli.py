@@ -19,7 +19,7 @@ import warnings
 from pathlib import Path
 
 from collect.corpus import DEFAULT_RESOLUTION_TEXT, PACKED_SM_KEYS, CorpusPlan
-from collect.ray_engine import ENGINES
+from collect.ray_engine import ENGINES, RayUnavailable
 
 PRESETS = {
     # a few samples at low resolution for CI and smoke tests (about 1-2 minutes on 2 cores)

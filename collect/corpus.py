@@ -34,7 +34,7 @@ DEFAULT_SEED = 0
 DEFAULT_RESOLUTION = (192, 144)
 DEFAULT_VGG_SIZE = DEFAULT_INPUT_SIZE  # 64 px: see the README on what each size costs
 DEFAULT_VGG_VIEW = "object"
-DEFAULT_VGG_PRECISION = "auto"
+DEFAULT_VGG_PRECISION = "fp32"
 DEFAULT_WORKERS = os.cpu_count() or 1  # all cores
 PACKED_SM_KEYS = ("sm", "sm_smooth3", "sm_smooth5", "sm_smooth7", "sm_smooth9")
 # Settings that must agree between runs into one corpus folder.

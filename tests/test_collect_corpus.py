@@ -128,7 +128,8 @@ def test_cli_defaults_are_the_plans(tmp_path):
     plan = make_plan(tmp_path / "c", workers=1)
     assert (plan.trials, plan.width, plan.height, plan.vgg_size) == \
         (CorpusPlan.trials, CorpusPlan.width, CorpusPlan.height, CorpusPlan.vgg_size)
-    assert CorpusPlan.vgg_precision == "auto" and plan.vgg_precision in ("fp32", "bf16")
+    # the default corpus must not depend on the CPU: fp32, never resolved from the CPU's ISA
+    assert CorpusPlan.vgg_precision == "fp32" and plan.vgg_precision == "fp32"
 
 
 def test_verify_and_info_of_a_missing_corpus_exit_2(tmp_path, capsys):
