@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: collect collect-small train train-quick figures test test-heavy bench clean
+.PHONY: collect collect-small train train-quick figures lint test test-heavy bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,9 @@ train-quick: $(STAMP)
 	$(PY) -m model synth --out corpus-quick --samples 40 --max-len 120
 	$(PY) -m model train --corpus corpus-quick --splits 2 --epochs 30 --out runs/quick --no-progress
 	$(PY) -m model figures runs/quick
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
 
 test: $(STAMP)
 	@$(PY) -m pytest -q; rc=$$?; \

@@ -36,7 +36,8 @@ from collect.preprocess import mfcc_frames, sensorimotor_stream, smoothed_stream
 from collect.sample_writer import synced_rows, write_recording
 from collect.vision_features import fc6_features, load_fc6_model
 from collect.vision_views import sample_fc6
-from nico_sim.actions import ObjectFrame, plan as plan_action
+from nico_sim.actions import ObjectFrame
+from nico_sim.actions import plan as plan_action
 from nico_sim.backdrop import TableBackdrop
 from nico_sim.cameras import CameraSettings, EyeCameras, TeacherCamera
 from nico_sim.kinematics import ARM_JOINTS

@@ -43,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
 
     preset = PRESETS.get(args.preset, {}) if args.preset else {}
     pick = lambda name, default: getattr(args, name) if getattr(args, name) is not None else \
-        preset.get(name, default)  # noqa: E731
+        preset.get(name, default)
     try:
         plan = make_plan(
             args.out, objects=pick("objects", "all"), actions=pick("actions", "all"),

@@ -27,10 +27,10 @@ from typing import Callable
 import numpy as np
 
 from collect import atomic, features_file, layout, motor_columns, sample_manifest, synced_csv, wav_file
+from collect.boxes_file import read_boxes
 from collect.extras import require
 from collect.language import encode_phonemes
 from collect.pack_corpus import sample_rows
-from collect.boxes_file import read_boxes
 
 FORMATS = ("hf",)
 SHARD_BYTES = 256 << 20  # about this many bytes of wav + video per shard

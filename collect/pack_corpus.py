@@ -19,10 +19,11 @@ from typing import Sequence
 import numpy as np
 
 from collect import features_file, layout, sample_manifest
-from collect.layout import packed_path
 from collect.language import TEACHER_VARIANTS_PER_SAMPLE, teacher_variants
+from collect.layout import packed_path
 from collect.packed import pack_rows, write_packed
 from collect.preprocess import derive_seed, teacher_streams
+
 
 def sample_rows(sample_dirs: Sequence[Path], sm_key: str, with_vi: bool) -> list[dict]:
     """Per sample folder: its streams (au, sm = `sm_key`, vi), words, length, id and annotations,

@@ -246,7 +246,7 @@ def pack_rows(rows: list[dict], vocabulary: Sequence[str] = (), steps: int | Non
         for i, row in enumerate(rows):
             arr[i, :row["length"]] = row["streams"][m]
         streams[m] = arr
-    col = lambda key: np.array([r[key] for r in rows])  # noqa: E731
+    col = lambda key: np.array([r[key] for r in rows])
     used = {w for r in rows for w in r["words"]}
     vocab = sorted(set(vocabulary) | used)
     return PackedSet(

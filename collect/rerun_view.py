@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from collect import atomic, emil_sample, layout, motor_columns, sim_clock, synced_csv, video_file, wav_file
-from collect.extras import require
 from collect.boxes_file import read_boxes
+from collect.extras import require
 from collect.layout import TEACHER_VIDEO
 
 APP_ID = "nico_emil_sim"

@@ -39,7 +39,13 @@ from collect import atomic
 from collect.corpus import CorpusPlan, SampleJob, write_settings
 from collect.finalize import finish_corpus
 from collect.layout import (
-    CORPUS_MANIFEST, RUN_LOCK, EmilFormatError, list_sample_dirs, sample_dir, state_path, timing_path,
+    CORPUS_MANIFEST,
+    RUN_LOCK,
+    EmilFormatError,
+    list_sample_dirs,
+    sample_dir,
+    state_path,
+    timing_path,
 )
 from collect.sample_manifest import read_manifest
 from collect.vision_feed import FC6Feed, folder_key
@@ -65,10 +71,9 @@ def record_job(corpus: str, job: SampleJob, settings: dict) -> dict:
     """Record and write one sample (runs in a worker); returns its result record."""
     import resource
 
+    from collect.sample_writer import write_recording
     from nico_sim.cameras import CameraSettings
     from nico_sim.recording import RecordingSettings, record_sample
-
-    from collect.sample_writer import write_recording
 
     t0 = time.perf_counter()
     result: dict = {"id": job.sample_id, "job": job}
@@ -83,7 +88,7 @@ def record_job(corpus: str, job: SampleJob, settings: dict) -> dict:
         result.update(ok=True, success=bool(out.success), reason=out.reason, n_frames=int(rec.episode.n_frames),
                       max_current=float(rec.episode.current.max()),
                       seconds={**rec.seconds, "write_and_features": time.perf_counter() - t1})
-    except Exception as exc:  # a failed sample is reported, the run goes on
+    except Exception as exc:  # noqa: BLE001 - a failed sample is reported, the run goes on
         result.update(ok=False, error=f"{type(exc).__name__}: {exc}", trace=traceback.format_exc(limit=4))
     result["wall_s"] = time.perf_counter() - t0
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

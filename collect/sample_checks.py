@@ -29,10 +29,8 @@ from typing import Callable, Iterable
 import numpy as np
 
 from collect import features_file, layout, motor_columns, sample_manifest, sim_clock, synced_csv, video_file, wav_file
-from collect.language import (
-    PHONEME_INDEX, VocabularyError, check_vocabulary, label_words, phonemes,
-)
 from collect.boxes_file import read_boxes
+from collect.language import PHONEME_INDEX, VocabularyError, check_vocabulary, label_words, phonemes
 
 MIN_FRAMES = 100
 MAX_CAMERA_DIFF = 3

@@ -37,7 +37,14 @@ from collect.corpus import SampleJob, vision_settings
 from collect.features_file import write_features
 from collect.language import label_text, label_words, phonemes
 from collect.layout import (
-    BOXES_FILE, CAMERAS, META_FILE, PNG_FOLDERS, TEACHER_VIDEO, EmilFormatError, sample_dir, video_name,
+    BOXES_FILE,
+    CAMERAS,
+    META_FILE,
+    PNG_FOLDERS,
+    TEACHER_VIDEO,
+    EmilFormatError,
+    sample_dir,
+    video_name,
 )
 from collect.preprocess import sample_features
 from collect.provenance import code_fingerprint, software_version

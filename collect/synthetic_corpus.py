@@ -131,7 +131,7 @@ def make_synthetic_corpus(corpus_dir: str | Path, n_samples: int, seed: int, max
                          object_shape=shape, object_color=color, object_mass=0.11 if heavy else 0.03,
                          object_softness=0.85 if soft else 0.1))
     corpus_dir = Path(corpus_dir)
-    pack = lambda rs: pack_rows([_chosen(r, modalities) for r in rs], steps=max_len,  # noqa: E731
+    pack = lambda rs: pack_rows([_chosen(r, modalities) for r in rs], steps=max_len,
                                 phoneme_width=max_phonemes)
     write_packed(packed_path(corpus_dir, teacher=False), pack(rows))
     if teacher_variants > 0:

@@ -18,7 +18,13 @@ from collect import atomic
 from collect.features_file import read_features
 from collect.language import TEACHER_VARIANTS_PER_SAMPLE
 from collect.layout import (
-    DB_FILE, FEATURES_FILE, VISION_PCA_FILE, EmilFormatError, db_path, list_sample_dirs, packed_path,
+    DB_FILE,
+    FEATURES_FILE,
+    VISION_PCA_FILE,
+    EmilFormatError,
+    db_path,
+    list_sample_dirs,
+    packed_path,
 )
 from collect.sample_checks import RULES, Failure, _Collector, verify_sample  # noqa: F401 (RULES: re-exported)
 from collect.sample_db import read_samples

@@ -194,7 +194,7 @@ def _load_file(path: Path, source: str):
     torch = _torch()
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for unreadable / unsafe files
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for unreadable / unsafe files
         raise VisionWeightsError(f"{source}: cannot load {path} as a state dict "
                                  f"(torch.load weights_only): {exc}") from None
     model = _fc6_skeleton()
@@ -227,7 +227,7 @@ def download_imagenet_weights(url: str | None = None) -> Path:
     try:
         download_url_to_file(url, str(dest), hash_prefix=match.group(1) if match else None,
                              progress=False)
-    except Exception as exc:  # URLError, HTTPError, hash mismatch (RuntimeError), OSError
+    except Exception as exc:  # noqa: BLE001 - URLError, HTTPError, hash mismatch (RuntimeError), OSError
         dest.unlink(missing_ok=True)
         reason = str(getattr(exc, "reason", exc)).splitlines()[0]
         raise VisionWeightsError(

@@ -16,8 +16,14 @@ import numpy as np
 from collect import atomic
 from collect.features_file import read_features, write_features
 from collect.layout import (
-    FEATURES_FILE, MANIFEST_FILE, VISION_PCA_FILE, VISION_STATE, EmilFormatError, fc6_cache_path,
-    list_sample_dirs, state_path,
+    FEATURES_FILE,
+    MANIFEST_FILE,
+    VISION_PCA_FILE,
+    VISION_STATE,
+    EmilFormatError,
+    fc6_cache_path,
+    list_sample_dirs,
+    state_path,
 )
 from collect.sample_manifest import refresh_manifest, sha256_file
 from collect.vision_views import VisionSettings

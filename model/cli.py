@@ -14,9 +14,9 @@ from collect.packed import CorpusError
 from collect.ray_engine import ENGINES, engine_error
 from collect.synthetic_corpus import SYNTH_DEFAULTS, make_synthetic_corpus
 from model.config import DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
-from model.fused import IMPLEMENTATIONS, PRECISION_CHOICES, resolve_precision
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
+from model.fused import IMPLEMENTATIONS, PRECISION_CHOICES, resolve_precision
 from model.input_norm import INPUT_NORMS
 
 PROG = "nico-model"

@@ -25,8 +25,7 @@ from model.config import TrainConfig
 from model.ctrnn import VARIANTS
 from model.errors import ModelError
 from model.protocol import RunResult, train_run
-from model.tables import (TABLE2_BLOCKS, Cell, cells_csv, data_name, details_markdown,
-                          table1_markdown, table2_markdown)
+from model.tables import TABLE2_BLOCKS, Cell, cells_csv, data_name, details_markdown, table1_markdown, table2_markdown
 
 
 def _run(config: TrainConfig, run_dir: Path, progress: bool) -> RunResult:

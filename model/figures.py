@@ -17,19 +17,19 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from sklearn.decomposition import PCA  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from sklearn.decomposition import PCA
 
-from collect.packed import PackedSet, load_packed  # noqa: E402
-from model.checkpoint import load_state  # noqa: E402
-from model.config import TrainConfig  # noqa: E402
-from model.ctrnn import LAYER_NAMES  # noqa: E402
-from model.errors import ModelError  # noqa: E402
-from model.grounding import GroundingModel  # noqa: E402
-from model.protocol import load_member  # noqa: E402
-from model.targets import OutputCoding, target_sequences  # noqa: E402
+from collect.packed import PackedSet, load_packed
+from model.checkpoint import load_state
+from model.config import TrainConfig
+from model.ctrnn import LAYER_NAMES
+from model.errors import ModelError
+from model.grounding import GroundingModel
+from model.protocol import load_member
+from model.targets import OutputCoding, target_sequences
 
 LAYER_COLORS = ("tab:blue", "tab:orange", "tab:green")
 

@@ -119,7 +119,7 @@ def _saved(ctx) -> tuple:
 
 class _Recurrence(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed):  # noqa: D102 - see module docstring
+    def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed):
         steps, n_in = x.shape[0], x.shape[-1]
         Z, Y = _state_buffers(steps, z0, last is not None)
         torch.tanh(z0, out=Y[0])
@@ -138,7 +138,7 @@ class _Recurrence(torch.autograd.Function):
         return _finish_forward(ctx, x, Z, Y, a, V, z0, last, grad_needed)
 
     @staticmethod
-    def backward(ctx, grad_out):  # noqa: D102
+    def backward(ctx, grad_out):
         x, Z, Y, a, V, z0, last = _saved(ctx)
         steps, k, b, h = Z.shape
         n_in = x.shape[-1]
@@ -206,7 +206,7 @@ class _NativeRecurrence(torch.autograd.Function):
     (``model/native/recurrence.cpp``)."""
 
     @staticmethod
-    def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed, bf16):  # noqa: D102
+    def forward(ctx, x, cx, cb, a, V, z0, last, grad_needed, bf16):
         ctx.bf16 = bf16
         Z, Y = _state_buffers(x.shape[0], z0, last is not None)
         ctx.tiled = NATIVE_TILED
@@ -216,7 +216,7 @@ class _NativeRecurrence(torch.autograd.Function):
         return _finish_forward(ctx, x, Z, Y, a, V, z0, last, grad_needed, slot)
 
     @staticmethod
-    def backward(ctx, grad_out):  # noqa: D102
+    def backward(ctx, grad_out):
         x, Z, Y, a, V, z0, last = _saved(ctx)
         no_last = z0.new_empty(0, dtype=torch.long)
         grad_cx, grad_cb, grad_a, grad_V, grad_z0 = native.load().backward(

@@ -32,9 +32,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from model import native
 from model.config import ModelConfig
 from model.ctrnn import CTRNNStack
-from model import native
 from model.fused import native_available, recurrence
 
 

@@ -31,10 +31,10 @@ import torch
 from tqdm import tqdm
 
 from collect.packed import PackedSet, load_packed
+from model.ceilings import label_ceilings
 from model.checkpoint import atomic_write_text, load_state, save_state
 from model.config import ModelConfig, TrainConfig
 from model.data import TensorCorpus
-from model.ceilings import label_ceilings
 from model.errors import ModelError
 from model.grounding import GroundingModel
 from model.input_norm import member_statistics
@@ -257,7 +257,7 @@ def _record_taus(state: _State, model: GroundingModel, epoch: int) -> None:
 
 
 def _epoch_line(epoch, train_loss, val_loss, val_acc, state, seconds) -> str:
-    fmt = lambda v: " ".join("-" if not math.isfinite(x) else f"{x:.4f}" for x in v)  # noqa: E731
+    fmt = lambda v: " ".join("-" if not math.isfinite(x) else f"{x:.4f}" for x in v)
     return (f"epoch {epoch} {seconds:.2f}s active {int((~state.stopped).sum())}/{len(state.stopped)} "
             f"train [{fmt(train_loss)}] val [{fmt(val_loss)}] val_acc [{fmt(val_acc)}]")
 

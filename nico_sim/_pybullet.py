@@ -33,8 +33,7 @@ def c_output_silenced():
 
 with c_output_silenced():
     import pybullet as p
-from pybullet_utils import bullet_client
-
+from pybullet_utils import bullet_client  # noqa: E402 - after pybullet, whose banner is silenced above
 
 
 class BulletClient(bullet_client.BulletClient):

@@ -22,10 +22,10 @@ from .actions import ObjectFrame, Trajectory, action_script, plan
 from .current import CurrentModel
 from .kinematics import ARM_JOINTS
 from .motors import EMIL_MOTORS, MOTORS, MX64
-from .robot import POSITION_GAIN, VELOCITY_GAIN, TendonShafts
 from .objects import spawn
 from .objects.builder import BuiltObject
 from .objects.spawn import SETTLE_STEPS, Placement, draw_placement
+from .robot import POSITION_GAIN, VELOCITY_GAIN, TendonShafts
 from .touch import TouchSensor
 from .world import TIME_STEP
 

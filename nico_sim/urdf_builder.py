@@ -374,7 +374,7 @@ def robot_model() -> tuple[list[Link], list[Joint]]:
         ),
         Link("r_wrist", 0.04, [Shape("cylinder", (0.019, WRIST - 0.01), (0, 0, (WRIST - 0.01) / 2))]),
     ]
-    arm = lambda n, parent, child, xyz, axis, rpy=(0.0, 0.0, 0.0): Joint(  # noqa: E731
+    arm = lambda n, parent, child, xyz, axis, rpy=(0.0, 0.0, 0.0): Joint(
         n, "revolute", parent, child, xyz, rpy, axis, ARM_JOINT_LIMITS[n],
         HAND_EFFORT * 2 if n.startswith("r_wrist") else MX64_EFFORT,
         HAND_SPEED if n.startswith("r_wrist") else MX64_SPEED,

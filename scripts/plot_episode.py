@@ -14,12 +14,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from nico_sim.episode import run_episode  # noqa: E402
-from nico_sim.motors import MODEL_MOTORS, MOTOR_DEG_LIMITS, MOTORS, MX64  # noqa: E402
-from nico_sim.world import World  # noqa: E402
+from nico_sim.episode import run_episode
+from nico_sim.motors import MODEL_MOTORS, MOTOR_DEG_LIMITS, MOTORS, MX64
+from nico_sim.world import World
 
 
 def main() -> int:

@@ -18,12 +18,12 @@ import librosa.display
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import soundfile as sf  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import soundfile as sf
 
-from nico_sim.actions import ACTIONS  # noqa: E402
-from nico_sim.recording import record_sample  # noqa: E402
+from nico_sim.actions import ACTIONS
+from nico_sim.recording import record_sample
 
 SR = 48000
 

@@ -36,7 +36,7 @@ class Labels:
 
 def sample_labels(dirs) -> Labels:
     ms = [sample_manifest.read_manifest(d) for d in dirs]
-    col = lambda f: np.array([f(m) for m in ms])  # noqa: E731
+    col = lambda f: np.array([f(m) for m in ms])
     return Labels(col(lambda m: m["action"]), col(lambda m: m["object_name"]),
                   col(lambda m: m["object"].get("color_word") or "none"),
                   col(lambda m: m["object"]["category"]))

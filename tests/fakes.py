@@ -35,7 +35,7 @@ def fake_recording(n: int = 120, w: int = 32, h: int = 24, seed: int = 0, lead: 
         touch_time=np.where(t > 1, t - 0.01, 0.0), touch_count=(t > 1).astype(int) * np.arange(n),
         touch=rng.uniform(0, 5, (n, 3)), outcome=FakeOutcome(), placement={"dx": 0.0, "dy": 0.0, "yaw": 0.0},
         phases=["reach", "push", "back"])
-    frames = lambda: rng.integers(0, 255, (n, h, w, 3), dtype=np.uint8)  # noqa: E731
+    frames = lambda: rng.integers(0, 255, (n, h, w, 3), dtype=np.uint8)
     box = SimpleNamespace(x0=3, y0=4, x1=9, y1=10, visible_pixels=30, occluded=False, truncated=False,
                           out_of_view=False)
     audio = (0.1 * rng.standard_normal((int((n / 30 + lead + audio_extra_s) * 48000), 2))).astype(np.float32)

@@ -11,9 +11,9 @@ import time
 from pathlib import Path
 
 import pytest
+from test_collect_run import assert_same_corpus
 
 from collect import layout
-from test_collect_run import assert_same_corpus
 
 ARGS = ["--objects", "big_yellow die,blue_plush ball", "--actions", "push,pull", "--trials", "1",
         "--resolution", "64x48", "--no-teacher-camera", "--vgg-weights", "random", "--vgg-size", "32", "--quiet"]

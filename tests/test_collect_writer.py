@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import json
 
+from fakes import fake_recording
 
 from collect import features_file, layout, sim_clock, synced_csv, video_file, wav_file
 from collect.corpus import make_plan
-from collect.runner import Summary
 from collect.layout import BOXES_FILE, TEACHER_VIDEO
+from collect.runner import Summary
 from collect.sample_checks import verify_sample
 from collect.sample_writer import write_recording
-from fakes import fake_recording
 
 
 def test_written_sample_is_complete_and_passes_verify(tmp_path):

@@ -85,8 +85,9 @@ def test_tiny_corpus_matches_the_reference(tiny_corpus):
 if __name__ == "__main__" and "--write" in sys.argv:
     import tempfile
 
-    from collect.cli import main
     from conftest import TINY_CORPUS_ARGS
+
+    from collect.cli import main
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "corpus"

@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from collect import layout, sample_manifest, synced_csv, wav_file
-from collect import hf_export
+from collect import hf_export, layout, sample_manifest, synced_csv, wav_file
+from collect.boxes_file import read_boxes
 from collect.cli import main
 from collect.packed import load_packed
-from collect.boxes_file import read_boxes
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,6 @@ import pytest
 
 from collect import language as L
 
-
 # --- inventory -------------------------------------------------------------------------
 
 def test_inventory_is_39_phones_sil_and_4_punctuation():

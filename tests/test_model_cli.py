@@ -9,7 +9,6 @@ import torch
 from collect.synthetic_corpus import make_synthetic_corpus
 from model.cli import main
 
-
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 

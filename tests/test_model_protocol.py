@@ -20,7 +20,6 @@ from model.splits import make_split
 from model.targets import phonetic_coding, target_sequences
 from model.training import EnsembleTrainer
 
-
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 

@@ -7,8 +7,7 @@ import torch
 
 from collect.language import PHONEME_INDEX
 from model.errors import ModelError
-from model.metrics import (evaluate, exact_match, mean_se, slot_accuracies, symbol_accuracy,
-                           word_accuracy)
+from model.metrics import evaluate, exact_match, mean_se, slot_accuracies, symbol_accuracy, word_accuracy
 from model.targets import GloveError, load_glove, phonetic_coding, word_coding
 
 

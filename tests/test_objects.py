@@ -1,7 +1,6 @@
 """The 30 EMIL objects: catalog facts, orderings, placement, physics that tells them apart."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 

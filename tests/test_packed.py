@@ -119,7 +119,7 @@ def _nearest_mean_accuracy(features: np.ndarray, labels: np.ndarray) -> float:
 def test_synthetic_streams_carry_the_label(tmp_path):
     packed = load_packed(make_synthetic_corpus(tmp_path, 80, seed=2, max_len=60, teacher_variants=0))
     steps = np.arange(packed.max_steps)[None, :, None] < packed.lengths[:, None, None]
-    mean = lambda x: (x * steps).sum(1) / packed.lengths[:, None]  # noqa: E731
+    mean = lambda x: (x * steps).sum(1) / packed.lengths[:, None]
     # the action is in the sensorimotor trajectories, the object's colour in the visual features
     assert _nearest_mean_accuracy(mean(packed.sm[:, :, :8]), packed.action) > 0.9
     assert _nearest_mean_accuracy(mean(packed.vi), packed.object_color) > 0.8

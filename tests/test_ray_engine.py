@@ -12,9 +12,9 @@ import time
 from pathlib import Path
 
 import pytest
+from test_collect_run import TINY, assert_same_corpus
 
 from collect.cli import main
-from test_collect_run import TINY, assert_same_corpus
 
 TASK_TITLE = b"ray::record_job_ray"  # a Ray worker's process title while it runs a sample
 

@@ -10,7 +10,19 @@ import sys
 import numpy as np
 import pytest
 
-from collect import atomic, emil_sample, features_file, layout, motor_columns, sample_db, sample_manifest, sim_clock, synced_csv, video_file, wav_file
+from collect import (
+    atomic,
+    emil_sample,
+    features_file,
+    layout,
+    motor_columns,
+    sample_db,
+    sample_manifest,
+    sim_clock,
+    synced_csv,
+    video_file,
+    wav_file,
+)
 
 
 def synced(n: int, start_s: float = 0.0, seed: int = 0) -> synced_csv.SyncedData:

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 import soundfile as sf
+from fakes import write_fake_sample
 
 from collect import features_file, layout, sample_db, sample_manifest, sim_clock, synced_csv, video_file, wav_file
 from collect import verify as vf
 from collect.corpus import PlanError
-from fakes import write_fake_sample
 
 N = 105  # frames: above EMIL's minimum of 100
 LEAD_S = 0.4  # the audio starts 0.4 s before the video

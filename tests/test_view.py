@@ -11,8 +11,8 @@ import pytest
 import rerun as rr
 
 from collect import layout, motor_columns, sample_manifest, sim_clock, synced_csv, video_file, wav_file
-from collect.cli import main
 from collect.boxes_file import read_boxes
+from collect.cli import main
 from collect.layout import TEACHER_VIDEO
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-
 from .catalog import BANANA_ARC, ObjectSpec
 from .textures import texture_file
 
@@ -42,7 +41,7 @@ def ellipsoid_mesh(a: float, b: float, c: float, n_lat: int = 8, n_lon: int = 12
             verts.append((a * math.sin(th) * math.cos(ph), b * math.sin(th) * math.sin(ph), c * math.cos(th)))
     verts.append((0.0, 0.0, -c))
     idx = []
-    ring = lambda i, j: 1 + (i - 1) * n_lon + (j % n_lon)  # noqa: E731
+    ring = lambda i, j: 1 + (i - 1) * n_lon + (j % n_lon)
     for j in range(n_lon):
         idx += [0, ring(1, j), ring(1, j + 1)]
     for i in range(1, n_lat - 1):
