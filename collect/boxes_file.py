@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from collect.layout import BOXES_FILE, EmilFormatError
+from collect.errors import EmilFormatError
+from collect.layout import BOXES_FILE
 
 BOX_COLUMNS = ("frame", "x0", "y0", "x1", "y1", "visible_pixels", "occluded", "truncated", "out_of_view")
 

@@ -19,6 +19,7 @@ import warnings
 from pathlib import Path
 
 from collect.corpus import DEFAULT_RESOLUTION_TEXT, PACKED_SM_KEYS, CorpusPlan
+from collect.errors import EmilFormatError
 from collect.ray_engine import ENGINES, RayUnavailable
 
 PRESETS = {
@@ -170,7 +171,7 @@ def _vision_options(p: argparse.ArgumentParser, size_default: int | None) -> Non
 def _view(args: argparse.Namespace) -> int:
     import os
 
-    from collect import emil_sample, layout
+    from collect import emil_sample
     from collect.extras import MissingExtra
     from collect.rerun_view import record_sample
 
@@ -184,13 +185,13 @@ def _view(args: argparse.Namespace) -> int:
                       "with `rerun FILE.rrd` where there is one")
     try:
         emil_sample.read_sample(sample)
-    except layout.EmilFormatError as exc:
+    except EmilFormatError as exc:
         return _error(f"{sample} is not a sample folder: {exc}")
     try:
         out = record_sample(sample, args.out, spawn=args.spawn)
     except MissingExtra as exc:
         return _error(f"the viewer needs {exc}")
-    except (layout.EmilFormatError, ValueError) as exc:
+    except (EmilFormatError, ValueError) as exc:
         return _error(f"{sample}: {exc}")
     if out is not None:
         print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): open it with `rerun {out}`")
@@ -198,7 +199,6 @@ def _view(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from collect import layout
     from collect.extras import MissingExtra
     from collect.hf_export import ExportError, check_export, export_hf
 
@@ -210,7 +210,7 @@ def _export(args: argparse.Namespace) -> int:
         return _error(str(exc))
     except MissingExtra as exc:
         return _error(f"the export needs {exc}")
-    except layout.EmilFormatError as exc:
+    except EmilFormatError as exc:
         return _error(f"{args.corpus}: {exc}")
     print(summary.line())
     return 0

@@ -11,7 +11,8 @@ from typing import Mapping
 import numpy as np
 
 from collect import atomic
-from collect.layout import FEATURES_FILE, EmilFormatError
+from collect.errors import EmilFormatError
+from collect.layout import FEATURES_FILE
 
 # features.npz: key -> feature dimension; all share the row count T (right-camera rows).
 FEATURE_DIMS: dict[str, int] = {

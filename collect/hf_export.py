@@ -28,6 +28,7 @@ import numpy as np
 
 from collect import atomic, features_file, layout, motor_columns, sample_manifest, synced_csv, wav_file
 from collect.boxes_file import read_boxes
+from collect.errors import EmilFormatError
 from collect.extras import require
 from collect.language import encode_phonemes
 from collect.pack_corpus import sample_rows
@@ -118,7 +119,7 @@ def sample_record(sample_dir: Path, streams: dict) -> dict:
     right = synced_csv.read_synced_csv(sample_dir / layout.synced_csv_name("right"))
     wav = wav_file.find_wav(sample_dir)
     if wav_file.wav_info(wav).sample_rate != wav_file.WAV_SAMPLE_RATE:
-        raise layout.EmilFormatError(f"{wav}: sample rate is not {wav_file.WAV_SAMPLE_RATE} Hz")
+        raise EmilFormatError(f"{wav}: sample rate is not {wav_file.WAV_SAMPLE_RATE} Hz")
     meta = {k: v for k, v in m.items() if k not in ("files", "format_version")}
     row = {
         "sample_id": streams["sample_id"], "action": m["action"], "sample_number": int(m["sample_number"]),

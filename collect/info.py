@@ -8,6 +8,7 @@ from pathlib import Path
 
 from collect import layout, sample_db, sample_manifest, sim_clock
 from collect.corpus import check_corpus_dir, read_settings
+from collect.errors import EmilFormatError
 from collect.layout import CORPUS_MANIFEST, packed_path
 
 
@@ -27,7 +28,7 @@ def corpus_info(corpus: Path | str) -> dict:
     for d in layout.list_sample_dirs(corpus):
         try:
             m = sample_manifest.read_manifest(d)
-        except layout.EmilFormatError:
+        except EmilFormatError:
             continue
         per_action[m["action"]] += 1
         per_object[m["object_name"]] += 1

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from collect.sim_clock import parse_isotime
+
 CAMERAS: tuple[str, ...] = ("left", "right")
 VIDEO_VIEWS: tuple[str, ...] = ("full", "table")
 
@@ -49,10 +51,6 @@ VISION_STATE = "vision.json"
 FC6_DIR = "fc6"
 
 
-class EmilFormatError(ValueError):
-    """A file of the corpus layout is missing or malformed (the message names the file)."""
-
-
 def _check_camera(camera: str) -> None:
     if camera not in CAMERAS:
         raise ValueError(f"unknown camera {camera!r}: allowed are {', '.join(CAMERAS)}")
@@ -74,8 +72,6 @@ def video_name(camera: str, view: str = "full") -> str:
 
 def wav_name(start_isotime: str) -> str:
     """`<isotime>.wav`: the wav is named by the stamp of its first sample."""
-    from collect.sim_clock import parse_isotime
-
     parse_isotime(start_isotime)
     return f"{start_isotime}.wav"
 

@@ -19,6 +19,7 @@ from typing import Sequence
 import numpy as np
 
 from collect import features_file, layout, sample_manifest
+from collect.errors import EmilFormatError
 from collect.language import TEACHER_VARIANTS_PER_SAMPLE, teacher_variants
 from collect.layout import packed_path
 from collect.packed import pack_rows, write_packed
@@ -33,7 +34,7 @@ def sample_rows(sample_dirs: Sequence[Path], sm_key: str, with_vi: bool) -> list
         manifest = sample_manifest.read_manifest(d)
         feats = features_file.read_features(d)
         if with_vi and "vi" not in feats:
-            raise layout.EmilFormatError(f"{d}: features.npz has no 'vi' (run the corpus's vision step)")
+            raise EmilFormatError(f"{d}: features.npz has no 'vi' (run the corpus's vision step)")
         streams = {"au": feats["mfcc"], "sm": feats[sm_key]}
         if with_vi:
             streams["vi"] = feats["vi"]
@@ -64,7 +65,7 @@ def pack_corpus(corpus: Path | str, corpus_seed: int, vocabulary: Sequence[str],
     corpus = Path(corpus)
     dirs = layout.list_sample_dirs(corpus)
     if not dirs:
-        raise layout.EmilFormatError(f"{corpus}: no complete samples to pack")
+        raise EmilFormatError(f"{corpus}: no complete samples to pack")
     rows = sample_rows(dirs, sm_key, with_vi)
     out = {"original": write_packed(packed_path(corpus, False), pack_rows(rows, vocabulary))}
     teacher_file = packed_path(corpus, True)

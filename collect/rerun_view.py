@@ -29,6 +29,7 @@ import numpy as np
 
 from collect import atomic, emil_sample, layout, motor_columns, sim_clock, synced_csv, video_file, wav_file
 from collect.boxes_file import read_boxes
+from collect.errors import EmilFormatError
 from collect.extras import require
 from collect.layout import TEACHER_VIDEO
 
@@ -102,7 +103,7 @@ def _log_video(rr, rec, entity: str, path: Path, times: np.ndarray) -> int:
             ok, buf = cv2.imencode(".jpg", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR),
                                    [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
             if not ok:
-                raise layout.EmilFormatError(f"OpenCV cannot encode frame {k} of {path} as JPEG")
+                raise EmilFormatError(f"OpenCV cannot encode frame {k} of {path} as JPEG")
             blobs.append(buf.tobytes())
         t = _frame_times(times, k + len(blobs))[k:]
         idx = [rr.TimeColumn(TIMELINE, timestamp=t), rr.TimeColumn(FRAME_TIMELINE, sequence=np.arange(k, k + len(t)))]

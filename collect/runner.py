@@ -37,16 +37,9 @@ from typing import Callable
 
 from collect import atomic
 from collect.corpus import CorpusPlan, SampleJob, write_settings
+from collect.errors import EmilFormatError
 from collect.finalize import finish_corpus
-from collect.layout import (
-    CORPUS_MANIFEST,
-    RUN_LOCK,
-    EmilFormatError,
-    list_sample_dirs,
-    sample_dir,
-    state_path,
-    timing_path,
-)
+from collect.layout import CORPUS_MANIFEST, RUN_LOCK, list_sample_dirs, sample_dir, state_path, timing_path
 from collect.sample_manifest import read_manifest
 from collect.vision_feed import FC6Feed, folder_key
 

@@ -30,6 +30,7 @@ import numpy as np
 
 from collect import features_file, layout, motor_columns, sample_manifest, sim_clock, synced_csv, video_file, wav_file
 from collect.boxes_file import read_boxes
+from collect.errors import EmilFormatError
 from collect.language import PHONEME_INDEX, VocabularyError, check_vocabulary, label_words, phonemes
 
 MIN_FRAMES = 100
@@ -97,7 +98,7 @@ class _Collector:
         """Run a reader; an error becomes an 'unreadable' failure and None."""
         try:
             return fn()
-        except (layout.EmilFormatError, ValueError, OSError, KeyError) as exc:
+        except (EmilFormatError, ValueError, OSError, KeyError) as exc:
             self.add("unreadable", f"{what}: {exc}")
             return None
 
@@ -129,7 +130,7 @@ def _check_values(out: _Collector, camera: str, data: synced_csv.SyncedData) -> 
 def _check_isotimes(out: _Collector, camera: str, data: synced_csv.SyncedData) -> list | None:
     try:
         stamps = [sim_clock.parse_isotime(s) for s in data.isotime]
-    except layout.EmilFormatError as exc:
+    except EmilFormatError as exc:
         out.add("isotime", f"{camera}: {exc}")
         return None
     for i in range(1, len(stamps)):
@@ -318,7 +319,7 @@ def _check_wav(out: _Collector, wav: Path, cams: dict, first_stamp) -> None:
                                   f"{MAX_WAV_EXTRA_S:g} s beyond the video's {video_s:.3f} s")
     try:
         start = sim_clock.parse_isotime(wav.stem)
-    except layout.EmilFormatError as exc:
+    except EmilFormatError as exc:
         out.add("isotime", f"wav name: {exc}")
         return
     if first_stamp is not None and start > first_stamp:

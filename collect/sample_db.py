@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Iterable
 
 from collect import atomic
-from collect.layout import EmilFormatError, db_path, list_sample_dirs
+from collect.errors import EmilFormatError
+from collect.layout import db_path, list_sample_dirs
 from collect.sample_manifest import read_manifest
 
 SCHEMA = ("CREATE TABLE sample (sample_number INTEGER NOT NULL, object_name TEXT NOT NULL, "

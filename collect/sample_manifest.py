@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import Mapping
 
 from collect import atomic
-from collect.layout import MANIFEST_FILE, EmilFormatError
+from collect.errors import EmilFormatError
+from collect.layout import MANIFEST_FILE
 
 MANIFEST_VERSION = 1
 

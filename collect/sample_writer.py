@@ -34,18 +34,10 @@ import numpy as np
 from collect import atomic
 from collect.boxes_file import boxes_csv
 from collect.corpus import SampleJob, vision_settings
+from collect.errors import EmilFormatError
 from collect.features_file import write_features
 from collect.language import label_text, label_words, phonemes
-from collect.layout import (
-    BOXES_FILE,
-    CAMERAS,
-    META_FILE,
-    PNG_FOLDERS,
-    TEACHER_VIDEO,
-    EmilFormatError,
-    sample_dir,
-    video_name,
-)
+from collect.layout import BOXES_FILE, CAMERAS, META_FILE, PNG_FOLDERS, TEACHER_VIDEO, sample_dir, video_name
 from collect.preprocess import sample_features
 from collect.provenance import code_fingerprint, software_version
 from collect.sample_manifest import write_manifest

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from datetime import datetime, timedelta
 
-from collect.layout import EmilFormatError
+from collect.errors import EmilFormatError
 
 FPS = 30.0  # camera frames (and synced CSV rows) per second
 

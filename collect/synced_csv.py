@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from collect import atomic
-from collect.layout import EmilFormatError, synced_csv_name
+from collect.errors import EmilFormatError
+from collect.layout import synced_csv_name
 from collect.motor_columns import CSV_COLUMNS, MOTORS, normalise_currents, normalise_positions
 
 

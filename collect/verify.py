@@ -15,17 +15,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from collect import atomic
+from collect.errors import EmilFormatError
 from collect.features_file import read_features
 from collect.language import TEACHER_VARIANTS_PER_SAMPLE
-from collect.layout import (
-    DB_FILE,
-    FEATURES_FILE,
-    VISION_PCA_FILE,
-    EmilFormatError,
-    db_path,
-    list_sample_dirs,
-    packed_path,
-)
+from collect.layout import DB_FILE, FEATURES_FILE, VISION_PCA_FILE, db_path, list_sample_dirs, packed_path
 from collect.sample_checks import RULES, Failure, _Collector, verify_sample  # noqa: F401 (RULES: re-exported)
 from collect.sample_db import read_samples
 from collect.sample_manifest import read_manifest

@@ -8,7 +8,7 @@ from typing import Iterator, Sequence
 import numpy as np
 
 from collect import atomic
-from collect.layout import EmilFormatError
+from collect.errors import EmilFormatError
 from collect.sim_clock import FPS
 
 

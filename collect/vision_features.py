@@ -39,8 +39,9 @@ from urllib.parse import urlparse
 import numpy as np
 from scipy.linalg.blas import dsyrk
 
+from collect.errors import EmilFormatError
 from collect.features_file import write_npz
-from collect.layout import VISION_PCA_FILE, EmilFormatError  # noqa: F401 (VISION_PCA_FILE: re-exported)
+from collect.layout import VISION_PCA_FILE  # noqa: F401 (VISION_PCA_FILE: re-exported)
 from collect.sample_manifest import sha256_file
 
 FC6_DIM = 4096

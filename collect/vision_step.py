@@ -14,13 +14,13 @@ from typing import Callable
 import numpy as np
 
 from collect import atomic
+from collect.errors import EmilFormatError
 from collect.features_file import read_features, write_features
 from collect.layout import (
     FEATURES_FILE,
     MANIFEST_FILE,
     VISION_PCA_FILE,
     VISION_STATE,
-    EmilFormatError,
     fc6_cache_path,
     list_sample_dirs,
     state_path,

@@ -27,6 +27,7 @@ import numpy as np
 
 from collect import layout, video_file
 from collect.boxes_file import read_boxes
+from collect.errors import EmilFormatError
 from collect.layout import BOXES_FILE
 
 VIEWS: tuple[str, ...] = ("full", "table", "object")
@@ -113,7 +114,7 @@ def view_batches(sample_dir: Path | str, view: str, size: int,
         if squares is None:
             squares = object_squares(boxes, visible, batch.shape[2], batch.shape[1])
         if start + len(batch) > len(squares):
-            raise layout.EmilFormatError(f"{sample_dir}: {BOXES_FILE} has {len(squares)} rows, the "
+            raise EmilFormatError(f"{sample_dir}: {BOXES_FILE} has {len(squares)} rows, the "
                                      f"video more frames")
         crops = [f[y:y + s, x:x + s] for f, (x, y, s) in zip(batch, squares[start:start + len(batch)])]
         start += len(batch)
@@ -128,5 +129,5 @@ def sample_fc6(model, sample_dir: Path | str, settings: VisionSettings,
     parts = [fc6_features(model, b, settings.size, batch_size)
              for b in view_batches(sample_dir, settings.view, settings.size, batch_size)]
     if not parts:
-        raise layout.EmilFormatError(f"{sample_dir}: the right-eye video has no frames")
+        raise EmilFormatError(f"{sample_dir}: the right-eye video has no frames")
     return np.concatenate(parts).astype(np.float16)

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from collect import atomic
-from collect.layout import EmilFormatError, synced_csv_name, wav_name
+from collect.errors import EmilFormatError
+from collect.layout import synced_csv_name, wav_name
 from collect.sim_clock import parse_isotime, seconds_between
 from collect.synced_csv import read_synced_csv
 

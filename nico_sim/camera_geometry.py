@@ -9,15 +9,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from ._pybullet import p
 from .renderers import PIXEL_SAMPLE_OFFSET
-
-if TYPE_CHECKING:
-    from .cameras import CameraSettings
 
 EYES = ("left", "right")
 NEAR, FAR = 0.02, 4.0  # m, the clipping planes; the eye sits just inside the head's shell, so near clears it
@@ -60,14 +57,6 @@ class CameraView:
     view: np.ndarray  # 4x4, world -> camera (OpenGL: camera looks along -z)
     projection: np.ndarray  # 4x4
     renderer: str = "tiny"
-
-    @classmethod
-    def looking(cls, name: str, settings: CameraSettings, eye, forward, up) -> "CameraView":
-        eye = np.asarray(eye, float)
-        view = p.computeViewMatrix(eye.tolist(), (eye + np.asarray(forward, float)).tolist(),
-                                   np.asarray(up, float).tolist())
-        return cls(name, settings.width, settings.height,
-                   np.array(view, dtype=float).reshape(4, 4, order="F"), settings.projection(), settings.renderer)
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Image coordinates [N, 2] of world points [N, 3] and their depth [N] along the view axis (m)."""

@@ -129,6 +129,14 @@ class CameraSettings:
             raise ValueError(f"fps {self.fps} is not a whole divisor of the physics rate {1.0 / time_step:g} Hz")
         return int(round(n))
 
+    def view(self, name: str, eye, forward, up) -> CameraView:
+        """The view of a camera with these settings at ``eye`` looking along ``forward``."""
+        eye = np.asarray(eye, float)
+        view = p.computeViewMatrix(eye.tolist(), (eye + np.asarray(forward, float)).tolist(),
+                                   np.asarray(up, float).tolist())
+        return CameraView(name, self.width, self.height,
+                          np.array(view, dtype=float).reshape(4, 4, order="F"), self.projection(), self.renderer)
+
     def with_table_crops(self, robot, marked_spot: Sequence[float] | None = None) -> "CameraSettings":
         """A copy carrying both eyes' table crops for this robot and marked spot."""
         crops = {eye: compute_table_crop_rect(self, robot, eye, marked_spot) for eye in EYES}
@@ -169,7 +177,7 @@ def compute_table_crop_rect(settings: CameraSettings, robot, which: str, marked_
     spot = _default_spot(marked_spot)
     head = robot.head_goal_towards(spot)
     pos, rot = eye_pose_at(robot, which, head["head_z"], head["head_y"])
-    cam = CameraView.looking(which, settings, pos, rot[:, 0], rot[:, 2])
+    cam = settings.view(which, pos, rot[:, 0], rot[:, 2])
     corners = np.array([[x, y, z] for x in region[0] for y in region[1] for z in region[2]]) + spot
     xy, depth = cam.project(corners)
     if (depth <= settings.near).any():
@@ -265,7 +273,7 @@ class EyeCameras:
     def camera(self, which: str) -> CameraView:
         """The eye's camera as the head stands now."""
         pos, rot = eye_pose(self.robot, which)
-        return CameraView.looking(which, self.settings, pos, rot[:, 0], rot[:, 2])
+        return self.settings.view(which, pos, rot[:, 0], rot[:, 2])
 
     def render(self, which: str, segmentation: bool | None = None, out: np.ndarray | None = None) -> Frame:
         """One eye's frame now; segmentation defaults to True for the right eye only
@@ -310,7 +318,7 @@ class TeacherCamera:
             raise ValueError(f"teacher camera eye {tuple(eye)} and target {tuple(target)}: "
                              "need distinct points not straight above each other")
         self.eye, self.target = eye, target
-        self.view = CameraView.looking("teacher", settings, eye, forward, (0.0, 0.0, 1.0))
+        self.view = settings.view("teacher", eye, forward, (0.0, 0.0, 1.0))
 
     def render(self, segmentation: bool = False, out: np.ndarray | None = None) -> Frame:
         return render_frame(self.bc, self.view, self.settings, segmentation, out, self.backdrop)

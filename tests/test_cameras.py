@@ -56,7 +56,7 @@ def test_bad_settings_name_the_value(kwargs, word):
 def test_field_of_view_is_horizontal_and_frames_come_every_8_steps():
     s = cam.CameraSettings(192, 144, fov_deg=90.0)
     assert s.vertical_fov_deg == pytest.approx(math.degrees(2 * math.atan(144 / 192)))
-    view = geo.CameraView.looking("x", s, (0, 0, 0), (1, 0, 0), (0, 0, 1))
+    view = s.view("x", (0, 0, 0), (1, 0, 0), (0, 0, 1))
     # points 45 degrees to the left/right of the view axis land on the image's side edges
     xy, depth = view.project(np.array([[1.0, 1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 0.0, 0.0]]))
     assert xy[0, 0] == pytest.approx(0.0, abs=1.0) and xy[1, 0] == pytest.approx(192, abs=1.0)

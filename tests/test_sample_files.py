@@ -23,6 +23,7 @@ from collect import (
     video_file,
     wav_file,
 )
+from collect.errors import EmilFormatError
 
 
 def synced(n: int, start_s: float = 0.0, seed: int = 0) -> synced_csv.SyncedData:
@@ -73,7 +74,7 @@ def test_isotimes_are_deterministic_iso_stamps_on_the_corpus_clock():
     assert stamps[0] == (sim_clock.CORPUS_EPOCH.replace(minute=2)).isoformat(timespec="microseconds")
     gaps = [sim_clock.seconds_between(a, b) for a, b in zip(stamps, stamps[1:])]
     assert all(abs(g - 1 / 30) <= 1e-6 for g in gaps)
-    with pytest.raises(layout.EmilFormatError, match="bad isotime"):
+    with pytest.raises(EmilFormatError, match="bad isotime"):
         sim_clock.parse_isotime("yesterday")
 
 
@@ -107,12 +108,12 @@ def test_csv_reader_names_file_and_line_on_bad_input(tmp_path):
     lines = path.read_text().splitlines()
     lines[2] = lines[2].replace(lines[2].split(",")[0], "abc", 1)
     path.write_text("\n".join(lines) + "\n")
-    with pytest.raises(layout.EmilFormatError, match=r"x\.csv:3"):
+    with pytest.raises(EmilFormatError, match=r"x\.csv:3"):
         synced_csv.read_synced_csv(path)
     path.write_text("a,b,c\n1,2,3\n")
-    with pytest.raises(layout.EmilFormatError, match="bad header"):
+    with pytest.raises(EmilFormatError, match="bad header"):
         synced_csv.read_synced_csv(path)
-    with pytest.raises(layout.EmilFormatError, match="cannot read"):
+    with pytest.raises(EmilFormatError, match="cannot read"):
         synced_csv.read_synced_csv(tmp_path / "missing.csv")
 
 
@@ -176,10 +177,10 @@ def test_video_writer_rejects_bad_frames(tmp_path, frames, match):
 
 
 def test_video_reader_fails_clearly_on_missing_or_garbage_files(tmp_path):
-    with pytest.raises(layout.EmilFormatError, match="does not exist"):
+    with pytest.raises(EmilFormatError, match="does not exist"):
         video_file.count_video_frames(tmp_path / "none.mp4")
     (tmp_path / "junk.mp4").write_bytes(b"not a video")
-    with pytest.raises(layout.EmilFormatError):
+    with pytest.raises(EmilFormatError):
         video_file.read_video(tmp_path / "junk.mp4")
 
 
@@ -340,7 +341,7 @@ def test_manifest_lists_sha256_of_every_file(tmp_path):
 
 def test_manifest_reader_rejects_garbage(tmp_path):
     (tmp_path / "manifest.json").write_text(json.dumps({"files": 3}))
-    with pytest.raises(layout.EmilFormatError, match="files"):
+    with pytest.raises(EmilFormatError, match="files"):
         sample_manifest.read_manifest(tmp_path)
 
 

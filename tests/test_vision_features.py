@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 import torch
 
-from collect import features_file, layout, sample_manifest, video_file
+from collect import features_file, sample_manifest, video_file
 from collect import vision_features as vf
+from collect.errors import EmilFormatError
 
 SIZE = 32  # the smallest input VGG16 takes; keeps the tests fast on CPU
 
@@ -321,7 +322,7 @@ def test_pca_is_saved_with_the_corpus_and_loads_back(tmp_path):
     stored = vf.load_pca(path)
     assert (stored.weights, stored.input_size, stored.pca.n_samples) == ("random:seed=0", 64, 300)
     np.testing.assert_array_equal(stored.pca.transform(x[:5]), pca.transform(x[:5]))
-    with pytest.raises(layout.EmilFormatError, match="vision PCA"):
+    with pytest.raises(EmilFormatError, match="vision PCA"):
         vf.load_pca(tmp_path / "none.npz")
 
 
