@@ -38,10 +38,10 @@ from collect.vision_features import fc6_features, load_fc6_model
 from collect.vision_views import sample_fc6
 from nico_sim.actions import ObjectFrame
 from nico_sim.actions import plan as plan_action
-from nico_sim.backdrop import TableBackdrop
-from nico_sim.cameras import CameraSettings, EyeCameras, TeacherCamera
 from nico_sim.kinematics import ARM_JOINTS
 from nico_sim.recording import RecordingSettings, record_sample
+from nico_sim.render.backdrop import TableBackdrop
+from nico_sim.render.cameras import CameraSettings, EyeCameras, TeacherCamera
 from nico_sim.world import World
 
 CASES = [("big_yellow die", "push"), ("blue_plush ball", "lift"), ("red car", "scoot"), ("yellow duck", "pull")]

@@ -18,10 +18,10 @@ from contextlib import contextmanager
 
 import pybullet as p
 
-from nico_sim import cameras as cam
-from nico_sim import renderers
 from nico_sim import world as world_module
-from nico_sim.backdrop import TableBackdrop
+from nico_sim.render import cameras as cam
+from nico_sim.render import renderers
+from nico_sim.render.backdrop import TableBackdrop
 from nico_sim.world import World
 
 SIZES = ((64, 48), (128, 96), (160, 128), (cam.DEFAULT_WIDTH, cam.DEFAULT_HEIGHT), (256, 192), (320, 240))

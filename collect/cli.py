@@ -218,7 +218,7 @@ def _export(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from collect.language import ACTIONS
-    from nico_sim.renderers import RENDERERS
+    from nico_sim.render.renderers import RENDERERS
 
     parser = _Parser(prog="python -m collect", description=__doc__,
                      formatter_class=argparse.RawDescriptionHelpFormatter)

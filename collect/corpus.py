@@ -187,7 +187,7 @@ _RES_RE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
 
 def parse_resolution(text: str) -> tuple[int, int]:
     """'WxH' -> (W, H), both even integers in [16, 2048]."""
-    from nico_sim.cameras import MAX_SIZE
+    from nico_sim.render.cameras import MAX_SIZE
 
     m = _RES_RE.match(text)
     if not m:
@@ -304,7 +304,7 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
     from collect.language import VocabularyError, check_catalog
     from collect.vision_features import PRECISIONS, VisionWeightsError, resolve_precision, resolve_weights
     from collect.vision_views import VIEWS
-    from nico_sim.renderers import RENDERERS
+    from nico_sim.render.renderers import RENDERERS
 
     obj = parse_objects(objects)
     act = parse_actions(actions)

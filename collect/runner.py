@@ -65,8 +65,8 @@ def record_job(corpus: str, job: SampleJob, settings: dict) -> dict:
     import resource
 
     from collect.sample_writer import write_recording
-    from nico_sim.cameras import CameraSettings
     from nico_sim.recording import RecordingSettings, record_sample
+    from nico_sim.render.cameras import CameraSettings
 
     t0 = time.perf_counter()
     result: dict = {"id": job.sample_id, "job": job}

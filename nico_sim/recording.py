@@ -15,14 +15,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .backdrop import TableBackdrop
-from .camera_geometry import EYES
-from .cameras import CameraSettings, EyeCameras, TeacherCamera, backdrop_allowed
-from .clip import Clip
 from .episode import EpisodeRecord, run_episode
-from .ground_truth import Box
 from .hearing import Ears
 from .objects.builder import BuiltObject
+from .render.backdrop import TableBackdrop
+from .render.camera_geometry import EYES
+from .render.cameras import CameraSettings, EyeCameras, TeacherCamera, backdrop_allowed
+from .render.clip import Clip
+from .render.ground_truth import Box
 from .world import World
 
 
@@ -34,7 +34,7 @@ class RecordingSettings:
     teacher: bool = True  # render the caregiver's view too
     audio: bool = True
     # draw the table once per camera and lay it under each frame (same pixels, half the
-    # shading; TinyRenderer without shadows only, elsewhere off): nico_sim.backdrop
+    # shading; TinyRenderer without shadows only, elsewhere off): nico_sim.render.backdrop
     table_backdrop: bool = True
 
 

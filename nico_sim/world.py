@@ -37,7 +37,7 @@ class World:
         self._closed = False
         self.renderer = renderer
         if renderer != "tiny":  # the EGL plugin must be loaded before any body exists
-            from .renderers import prepare_renderer
+            from .render.renderers import prepare_renderer
 
             try:
                 prepare_renderer(self.bc, renderer)

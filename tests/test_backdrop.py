@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from test_cameras import add_box, box_on_spot
 
-from nico_sim import cameras as cam
 from nico_sim import urdf_builder as ub
-from nico_sim.backdrop import TableBackdrop
 from nico_sim.kinematics import ARM_JOINTS
+from nico_sim.render import cameras as cam
+from nico_sim.render.backdrop import TableBackdrop
 from nico_sim.world import World
 
 SETTINGS = cam.CameraSettings(width=96, height=72)

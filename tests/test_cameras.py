@@ -9,11 +9,11 @@ import sys
 import numpy as np
 import pytest
 
-from nico_sim import camera_geometry as geo
-from nico_sim import cameras as cam
-from nico_sim import ground_truth as gt
-from nico_sim import renderers
 from nico_sim import world as world_module
+from nico_sim.render import camera_geometry as geo
+from nico_sim.render import cameras as cam
+from nico_sim.render import ground_truth as gt
+from nico_sim.render import renderers
 from nico_sim.world import World
 
 HALF = 0.025  # the test box: a 5 cm cube

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nico_sim.clip import Clip
+from nico_sim.render.clip import Clip
 
 
 def test_frames_come_back_in_order_and_the_clip_grows_past_its_capacity():

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from nico_sim.cameras import CameraSettings
 from nico_sim.recording import Recording, RecordingSettings, record_sample
+from nico_sim.render.cameras import CameraSettings
 
 REFERENCE = Path(__file__).with_name("data") / "recording_identity.npz"
 OBJECT, ACTION, SEED = "big_yellow die", "push", 4192620549  # a 17.5 s sample of the default corpus

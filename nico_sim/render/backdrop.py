@@ -35,8 +35,8 @@ from typing import Iterator
 
 import numpy as np
 
-from . import urdf_builder as ub
-from ._pybullet import BulletClient, c_output_silenced, p
+from .. import urdf_builder as ub
+from .._pybullet import BulletClient, c_output_silenced, p
 
 # Returned depths (0 near .. 1 far) this close are a tie the composite cannot settle: 4 float
 # steps at 1.0, 8 at 0.5-1 (measured: every differing pixel lay within 1 step)

@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ._pybullet import p
+from .._pybullet import p
 from .renderers import PIXEL_SAMPLE_OFFSET
 
 EYES = ("left", "right")

@@ -8,11 +8,11 @@ Cameras
     ``CameraSettings.fov_deg`` is the *horizontal* field of view (EMIL's cameras: 90 degrees);
     PyBullet's projection takes the vertical one, derived here from the aspect ratio.
     Frames are meant to be taken every ``steps_per_frame`` physics steps (30 fps).
-    ``CameraSettings.renderer`` is one of ``RENDERERS`` (see ``nico_sim.renderers``).
+    ``CameraSettings.renderer`` is one of ``RENDERERS`` (see ``nico_sim.render.renderers``).
 
 Ground truth
     ``EyeCameras.object_box`` gives the interacted object's box in a right-eye frame
-    (EMIL labelled boxes in the right eye); how it is marked is in ``nico_sim.ground_truth``.
+    (EMIL labelled boxes in the right eye); how it is marked is in ``nico_sim.render.ground_truth``.
 
 Table crop
     A fixed rectangle per eye: the table-top region around the marked spot
@@ -37,8 +37,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from . import urdf_builder as ub
-from ._pybullet import p
+from .. import urdf_builder as ub
+from .._pybullet import p
 from .backdrop import TableBackdrop
 from .camera_geometry import EYES, FAR, NEAR, CameraView, Rect, check_eye, check_rect, crop, eye_pose, eye_pose_at
 from .ground_truth import Box, OutlineCache, box_in_mask, project_silhouette
@@ -229,7 +229,7 @@ def render_frame(bc, camera: CameraView, settings: CameraSettings, segmentation:
 
     ``out``: a C-contiguous uint8 [H, W, 3] array to write the colour image into (say one
     slot of a clip being recorded); the frame's ``rgb`` is then that array. ``backdrop``:
-    the scene's table is drawn from it instead (same pixels, see ``nico_sim.backdrop``).
+    the scene's table is drawn from it instead (same pixels, see ``nico_sim.render.backdrop``).
     """
     view, proj = camera.pybullet_matrices()
     flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ._pybullet import p
+from .._pybullet import p
 from .camera_geometry import NEAR, NO_BOX, CameraView, Rect, rotation_matrix
 
 # An object counts as occluded when more interior pixels of its silhouette are hidden than

@@ -23,7 +23,7 @@ from typing import Iterator
 
 import numpy as np
 
-from ._pybullet import bullet_client, c_output_silenced, p
+from .._pybullet import bullet_client, c_output_silenced, p
 
 RENDERERS = ("tiny", "egl")
 PYBULLET_RENDERER = {"tiny": p.ER_TINY_RENDERER, "egl": p.ER_BULLET_HARDWARE_OPENGL}
@@ -174,6 +174,6 @@ def renderer_in_use(bc, renderer: str) -> dict:
         return {"renderer": "tiny"}
     if bc not in _EGL_CLIENTS:
         raise RendererUnavailableError(
-            "renderer 'egl': not prepared in this client; call nico_sim.renderers.prepare_renderer(bc, 'egl') "
+            "renderer 'egl': not prepared in this client; call nico_sim.render.renderers.prepare_renderer(bc, 'egl') "
             "right after connecting, before the scene's bodies are created")
     return dict(_EGL_CLIENTS[bc])
