@@ -30,12 +30,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from collect import layout, wav_file
-from collect.corpus import make_plan
-from collect.preprocess import mfcc_frames, sensorimotor_stream, smoothed_streams
-from collect.sample_writer import synced_rows, write_recording
-from collect.vision_features import fc6_features, load_fc6_model
-from collect.vision_views import sample_fc6
+from collect import layout
+from collect.plan.corpus_plan import make_plan
+from collect.sample import wav_file
+from collect.sample.preprocess import mfcc_frames, sensorimotor_stream, smoothed_streams
+from collect.sample.writer import synced_rows, write_recording
+from collect.vision.vgg_features import fc6_features, load_fc6_model
+from collect.vision.views import sample_fc6
 from nico_sim.actions import ObjectFrame
 from nico_sim.actions import plan as plan_action
 from nico_sim.kinematics import ARM_JOINTS

@@ -21,9 +21,9 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
-from collect.corpus import make_plan
+from collect.plan.corpus_plan import make_plan
+from collect.plan.runner import run_corpus
 from collect.ray_engine import cluster
-from collect.runner import run_corpus
 
 
 def _noop(x: int) -> int:

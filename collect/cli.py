@@ -18,8 +18,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from collect.corpus import DEFAULT_RESOLUTION_TEXT, PACKED_SM_KEYS, CorpusPlan
 from collect.errors import EmilFormatError
+from collect.plan.corpus_plan import DEFAULT_RESOLUTION_TEXT, PACKED_SM_KEYS, CorpusPlan
 from collect.ray_engine import ENGINES, RayUnavailable
 
 PRESETS = {
@@ -40,7 +40,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from collect.corpus import PlanError, make_plan
+    from collect.plan.corpus_plan import PlanError, make_plan
 
     preset = PRESETS.get(args.preset, {}) if args.preset else {}
     pick = lambda name, default: getattr(args, name) if getattr(args, name) is not None else \
@@ -61,7 +61,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _features(args: argparse.Namespace) -> int:
     """Re-derive the visual features of a recorded corpus with the settings given."""
-    from collect.corpus import PlanError, check_corpus_dir, make_plan, read_settings
+    from collect.plan.corpus_plan import PlanError, check_corpus_dir, make_plan, read_settings
 
     out = Path(args.corpus)
     try:
@@ -82,11 +82,11 @@ def _features(args: argparse.Namespace) -> int:
 
 
 def _execute(plan, args: argparse.Namespace) -> int:
-    from collect.corpus import PlanError
-    from collect.runner import run_corpus
+    from collect.plan.corpus_plan import PlanError
+    from collect.plan.runner import run_corpus
 
     if plan.features and args.vgg_weights == "auto" and plan.vgg_weights == "random":
-        from collect.vision_features import imagenet_cache_path
+        from collect.vision.vgg_features import imagenet_cache_path
 
         print("warning: ImageNet VGG16 weights are not cached; visual features use random VGG16 weights "
               f"(seed 0), recorded in the manifest; for the real ones run with --vgg-weights imagenet where "
@@ -119,8 +119,8 @@ def _execute(plan, args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from collect.corpus import PlanError
-    from collect.verify import verify_corpus
+    from collect.corpus.verify import verify_corpus
+    from collect.plan.corpus_plan import PlanError
 
     try:
         failures, n = verify_corpus(args.corpus, decode_videos=not args.fast)
@@ -140,8 +140,8 @@ def _verify(args: argparse.Namespace) -> int:
 def _info(args: argparse.Namespace) -> int:
     import json
 
-    from collect.corpus import PlanError
-    from collect.info import corpus_info, format_info
+    from collect.corpus.info import corpus_info, format_info
+    from collect.plan.corpus_plan import PlanError
 
     try:
         info = corpus_info(args.corpus)
@@ -152,8 +152,8 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _vision_options(p: argparse.ArgumentParser, size_default: int | None) -> None:
-    from collect.vision_features import PRECISIONS
-    from collect.vision_views import VIEWS
+    from collect.vision.vgg_features import PRECISIONS
+    from collect.vision.views import VIEWS
 
     p.add_argument("--vgg-weights", default=CorpusPlan.vgg_weights,
                    help="auto (imagenet if cached, else random with a warning; never downloads), imagenet "
@@ -171,9 +171,9 @@ def _vision_options(p: argparse.ArgumentParser, size_default: int | None) -> Non
 def _view(args: argparse.Namespace) -> int:
     import os
 
-    from collect import emil_sample
+    from collect.export.rerun_view import record_sample
     from collect.extras import MissingExtra
-    from collect.rerun_view import record_sample
+    from collect.sample import reader
 
     sample = Path(args.sample)
     if not sample.is_dir():
@@ -184,7 +184,7 @@ def _view(args: argparse.Namespace) -> int:
         return _error("--spawn needs a display (DISPLAY is not set): write a file with --out and open it "
                       "with `rerun FILE.rrd` where there is one")
     try:
-        emil_sample.read_sample(sample)
+        reader.read_sample(sample)
     except EmilFormatError as exc:
         return _error(f"{sample} is not a sample folder: {exc}")
     try:
@@ -199,8 +199,8 @@ def _view(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
+    from collect.export.hugging_face import ExportError, check_export, export_hf
     from collect.extras import MissingExtra
-    from collect.hf_export import ExportError, check_export, export_hf
 
     try:
         check_export(args.corpus, args.out, args.format)

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from collect.sim_clock import parse_isotime
+from collect.sample.sim_clock import parse_isotime
 
 CAMERAS: tuple[str, ...] = ("left", "right")
 VIDEO_VIEWS: tuple[str, ...] = ("full", "table")

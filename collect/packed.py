@@ -9,7 +9,7 @@ name, shape and colour). A corpus may lack a stream (for example ``vi`` when it 
 collected without visual features); :attr:`PackedSet.modalities` says which are present.
 
 `pack_rows` pads rows into a set: the one padding of both the recorded corpus's sets
-(``pack_corpus``) and the synthetic ones (``synthetic_corpus``).
+(``collect.corpus.packing``) and the synthetic ones (``collect.corpus.synthetic``).
 """
 from __future__ import annotations
 

@@ -10,9 +10,9 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from collect.corpus.synthetic import SYNTH_DEFAULTS, make_synthetic_corpus
 from collect.packed import CorpusError
 from collect.ray_engine import ENGINES, engine_error
-from collect.synthetic_corpus import SYNTH_DEFAULTS, make_synthetic_corpus
 from model.config import DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
 from model.ctrnn import VARIANTS
 from model.errors import ModelError

@@ -21,9 +21,10 @@ import warnings
 import numpy as np
 import torch
 
-from collect import layout, sample_manifest
-from collect.vision_features import fc6_features, fit_pca, load_fc6_model
-from collect.vision_views import view_batches
+from collect import layout
+from collect.sample import sample_manifest
+from collect.vision.vgg_features import fc6_features, fit_pca, load_fc6_model
+from collect.vision.views import view_batches
 
 
 @dataclasses.dataclass

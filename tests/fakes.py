@@ -1,5 +1,5 @@
 """Synthetic in-memory recordings (no simulation) written by the production sample writer,
-``collect.sample_writer.write_recording``: the tests build their samples the way a corpus
+``collect.sample.writer.write_recording``: the tests build their samples the way a corpus
 run does."""
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from collect.corpus import SampleJob
-from collect.sample_writer import write_recording
+from collect.plan.corpus_plan import SampleJob
+from collect.sample.writer import write_recording
 
 
 @dataclass

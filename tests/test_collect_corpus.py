@@ -7,7 +7,7 @@ import json
 import pytest
 
 from collect.cli import main
-from collect.corpus import CorpusPlan, make_plan, sample_number, sample_seed
+from collect.plan.corpus_plan import CorpusPlan, make_plan, sample_number, sample_seed
 from nico_sim.actions import ACTIONS
 from nico_sim.objects import object_names
 
@@ -120,7 +120,7 @@ def test_a_folder_that_is_no_corpus_is_bad_input_for_every_reader(tmp_path, cli_
 
 def test_cli_defaults_are_the_plans(tmp_path):
     from collect.cli import build_parser
-    from collect.corpus import CorpusPlan, make_plan
+    from collect.plan.corpus_plan import CorpusPlan, make_plan
 
     args = build_parser().parse_args(["run", "--out", str(tmp_path / "c")])
     for name in ("seed", "renderer", "vgg_weights", "vgg_view", "vgg_precision", "packed_sm", "features"):

@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from collect import features_file, layout, sample_db, synced_csv, video_file
+from collect import layout
 from collect.cli import main
+from collect.corpus import sample_db
+from collect.sample import features_file, synced_csv, video_file
 
 TINY = ["--objects", "big_yellow die", "--actions", "push,pull", "--trials", "1", "--resolution", "64x48",
         "--no-teacher-camera", "--vgg-weights", "random", "--vgg-size", "32", "--quiet"]

@@ -6,12 +6,13 @@ import json
 
 from fakes import fake_recording
 
-from collect import features_file, layout, sim_clock, synced_csv, video_file, wav_file
-from collect.corpus import make_plan
+from collect import layout
 from collect.layout import BOXES_FILE, TEACHER_VIDEO
-from collect.runner import Summary
-from collect.sample_checks import verify_sample
-from collect.sample_writer import write_recording
+from collect.plan.corpus_plan import make_plan
+from collect.plan.runner import Summary
+from collect.sample import features_file, sim_clock, synced_csv, video_file, wav_file
+from collect.sample.checks import verify_sample
+from collect.sample.writer import write_recording
 
 
 def test_written_sample_is_complete_and_passes_verify(tmp_path):

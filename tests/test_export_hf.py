@@ -12,16 +12,18 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from collect import hf_export, layout, sample_manifest, synced_csv, wav_file
-from collect.boxes_file import read_boxes
+from collect import layout
 from collect.cli import main
+from collect.export import hugging_face
 from collect.packed import load_packed
+from collect.sample import sample_manifest, synced_csv, wav_file
+from collect.sample.boxes_file import read_boxes
 
 
 @pytest.fixture(scope="module")
 def exported(tiny_corpus, tmp_path_factory):
     out = tmp_path_factory.mktemp("hf") / "dataset"
-    summary = hf_export.export_hf(tiny_corpus, out, shard_bytes=1)  # one sample per shard
+    summary = hugging_face.export_hf(tiny_corpus, out, shard_bytes=1)  # one sample per shard
     assert summary.rows == 2 and summary.shards == 2
     return out
 
@@ -104,7 +106,7 @@ def test_cli_export_and_bad_input(tiny_corpus, tmp_path, capsys, cli_error, monk
 
 
 def test_a_failed_export_leaves_nothing(tiny_corpus, tmp_path, monkeypatch):
-    real = hf_export.sample_record
+    real = hugging_face.sample_record
     calls = []
 
     def fail_second(*args):
@@ -113,8 +115,8 @@ def test_a_failed_export_leaves_nothing(tiny_corpus, tmp_path, monkeypatch):
             raise OSError("disk full")
         return real(*args)
 
-    monkeypatch.setattr(hf_export, "sample_record", fail_second)
+    monkeypatch.setattr(hugging_face, "sample_record", fail_second)
     (tmp_path / "out").mkdir()  # an empty --out is allowed, and stays as it was
     with pytest.raises(OSError, match="disk full"):
-        hf_export.export_hf(tiny_corpus, tmp_path / "out", shard_bytes=1)
+        hugging_face.export_hf(tiny_corpus, tmp_path / "out", shard_bytes=1)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"] and list((tmp_path / "out").iterdir()) == []

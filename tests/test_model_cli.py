@@ -6,7 +6,7 @@ import json
 import pytest
 import torch
 
-from collect.synthetic_corpus import make_synthetic_corpus
+from collect.corpus.synthetic import make_synthetic_corpus
 from model.cli import main
 
 pytestmark = pytest.mark.usefixtures("one_thread")

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
+from collect.corpus.synthetic import make_synthetic_corpus
 from collect.packed import load_packed
-from collect.synthetic_corpus import make_synthetic_corpus
 from model.checkpoint import load_state
 from model.config import ModelConfig, TrainConfig
 from model.grounding import GroundingModel

@@ -6,9 +6,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from collect.corpus.synthetic import make_synthetic_corpus
 from collect.language import phoneme_indices
 from collect.packed import load_packed
-from collect.synthetic_corpus import make_synthetic_corpus
 from model.ceilings import label_ceilings, majority_accuracy
 from model.probe import probe_corpus
 

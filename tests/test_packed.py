@@ -6,9 +6,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from collect.corpus.synthetic import make_synthetic_corpus
 from collect.language import PHONEME_INVENTORY
 from collect.packed import CorpusError, load_packed, packed_path, write_packed
-from collect.synthetic_corpus import make_synthetic_corpus
 
 
 @pytest.fixture(scope="module")

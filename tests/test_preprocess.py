@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from collect import features_file, motor_columns, sim_clock, synced_csv, wav_file
-from collect import preprocess as pp
+from collect.sample import features_file, motor_columns, sim_clock, synced_csv, wav_file
+from collect.sample import preprocess as pp
 
 SR = 48000
 
@@ -162,7 +162,7 @@ def test_noise_spares_padding_when_lengths_are_given():
 
 def test_derived_seeds_are_stable_across_processes():
     parts = (3, "teacher", "lift/12", 5)
-    code = "from collect.preprocess import derive_seed; print(derive_seed(3, 'teacher', 'lift/12', 5))"
+    code = "from collect.sample.preprocess import derive_seed; print(derive_seed(3, 'teacher', 'lift/12', 5))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={"PYTHONHASHSEED": "123", "PATH": ""})
     assert int(out.stdout) == pp.derive_seed(*parts)

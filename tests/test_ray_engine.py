@@ -98,7 +98,7 @@ def test_own_error_reported_once_and_the_rest_resumes(ray_cluster, local, tmp_pa
 
 
 def test_table_on_ray_equals_local(ray_cluster, tmp_path, capsys):
-    from collect.synthetic_corpus import make_synthetic_corpus
+    from collect.corpus.synthetic import make_synthetic_corpus
     from model.cli import main as model_main
 
     corpus = make_synthetic_corpus(tmp_path / "c", 12, seed=3, max_len=10, teacher_variants=0)

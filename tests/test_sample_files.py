@@ -10,20 +10,19 @@ import sys
 import numpy as np
 import pytest
 
-from collect import (
-    atomic,
-    emil_sample,
+from collect import atomic, layout
+from collect.corpus import sample_db
+from collect.errors import EmilFormatError
+from collect.sample import (
     features_file,
-    layout,
     motor_columns,
-    sample_db,
+    reader,
     sample_manifest,
     sim_clock,
     synced_csv,
     video_file,
     wav_file,
 )
-from collect.errors import EmilFormatError
 
 
 def synced(n: int, start_s: float = 0.0, seed: int = 0) -> synced_csv.SyncedData:
@@ -352,7 +351,7 @@ def test_a_written_sample_reads_back(tmp_path):
 
     path = write_fake_sample(tmp_path, 5, "scoot", "red car", n=12)
     assert path == tmp_path / "scoot" / "5"
-    sample = emil_sample.read_sample(path)
+    sample = reader.read_sample(path)
     assert sample.sample_id == "scoot/5" and sample.cameras["right"].n_rows == 12
     assert sample.wav.name == layout.wav_name(sim_clock.isotime(300))
     assert sample.manifest["files"] == sample_manifest.file_checksums(path)

@@ -8,9 +8,11 @@ import pytest
 import soundfile as sf
 from fakes import write_fake_sample
 
-from collect import features_file, layout, sample_db, sample_manifest, sim_clock, synced_csv, video_file, wav_file
-from collect import verify as vf
-from collect.corpus import PlanError
+from collect import layout
+from collect.corpus import sample_db
+from collect.corpus import verify as vf
+from collect.plan.corpus_plan import PlanError
+from collect.sample import features_file, sample_manifest, sim_clock, synced_csv, video_file, wav_file
 
 N = 105  # frames: above EMIL's minimum of 100
 LEAD_S = 0.4  # the audio starts 0.4 s before the video
@@ -41,8 +43,8 @@ def make_sample(corpus, number=0, n_left=N, n_right=N, wav_extra_s=0.8, action="
 def finished(corpus, objects="heavy_green apple,blue_plush ball", actions="lift,push"):
     """The plan of a corpus in ``corpus`` (its settings written) and a callable that runs
     the corpus finishing steps (db, packed sets, manifest) once its samples are written."""
-    from collect.corpus import make_plan, write_settings
-    from collect.finalize import finish_corpus
+    from collect.plan.corpus_plan import make_plan, write_settings
+    from collect.plan.finishing import finish_corpus
 
     plan = make_plan(corpus, objects=objects, actions=actions, trials=1, features=False, workers=1,
                      resolution="32x24")
@@ -273,7 +275,7 @@ def corpus(tmp_path):
 
 
 def test_corpus_needs_db_rows_for_exactly_its_samples(corpus):
-    from collect.sample_db import write_db
+    from collect.corpus.sample_db import write_db
 
     rows = sample_db.read_samples(corpus) + [sample_db.SampleRow(9, "red car", "push", sim_clock.isotime(0))]
     write_db(corpus, rows)

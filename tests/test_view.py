@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from collect import layout, motor_columns, sample_manifest, sim_clock, synced_csv, video_file, wav_file
-from collect.boxes_file import read_boxes
+from collect import layout
 from collect.cli import main
 from collect.layout import TEACHER_VIDEO
+from collect.sample import motor_columns, sample_manifest, sim_clock, synced_csv, video_file, wav_file
+from collect.sample.boxes_file import read_boxes
 
 
 def read_rrd(path) -> tuple[str, dict[str, list]]:

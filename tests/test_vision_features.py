@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import torch
 
-from collect import features_file, sample_manifest, video_file
-from collect import vision_features as vf
 from collect.errors import EmilFormatError
+from collect.sample import features_file, sample_manifest, video_file
+from collect.vision import vgg_features as vf
 
 SIZE = 32  # the smallest input VGG16 takes; keeps the tests fast on CPU
 
@@ -200,7 +200,7 @@ def test_bf16_random_weights_are_the_rounded_fp32_ones(model):
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
 def test_fused_forward_gives_the_models_own_bits(model, precision):
-    from collect import vgg_fused
+    from collect.vision import vgg_fused
 
     if not vgg_fused.available():
         pytest.skip("this torch has no oneDNN fused operators")
@@ -336,8 +336,8 @@ def write_tiny_sample(corpus, number: int, n: int, seed: int):
 
 def test_corpus_vision_step_fits_pca_and_extends_every_sample(tmp_path, model):
     from collect.layout import fc6_cache_path
-    from collect.vision_step import vision_step
-    from collect.vision_views import VisionSettings
+    from collect.plan.vision_step import vision_step
+    from collect.vision.views import VisionSettings
 
     dirs = [write_tiny_sample(tmp_path, i, 12, i) for i in range(2)]
     vision = VisionSettings("random:seed=0", "full", SIZE, "fp32")

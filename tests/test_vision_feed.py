@@ -1,13 +1,13 @@
-"""The corpus PCA's covariance accumulated while samples record (``collect.vision_feed``): in
+"""The corpus PCA's covariance accumulated while samples record (``collect.plan.vision_feed``): in
 folder order whatever the order samples finish in, and the vision step's result unchanged."""
 from __future__ import annotations
 
 import numpy as np
 
-from collect import vision_features as vf
 from collect.layout import fc6_cache_path, list_sample_dirs
-from collect.vision_feed import FC6Feed, folder_key
-from collect.vision_views import VisionSettings
+from collect.plan.vision_feed import FC6Feed, folder_key
+from collect.vision import vgg_features as vf
+from collect.vision.views import VisionSettings
 
 VISION = VisionSettings("random:seed=0", "full", 32, "fp32")
 KEYS = [("push", 0), ("lift", 6), ("lift", 2), ("pull", 1), ("push", 4)]  # in plan order
@@ -71,8 +71,8 @@ def test_vision_step_from_a_feed_writes_the_same_corpus(tmp_path):
 
     from fakes import write_fake_sample
 
-    from collect.features_file import read_features
-    from collect.vision_step import vision_step
+    from collect.plan.vision_step import vision_step
+    from collect.sample.features_file import read_features
 
     plain, fed = tmp_path / "plain", tmp_path / "fed"
     rows = {key: 6 + i for i, key in enumerate(KEYS)}

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from collect import vision_views as vv
+from collect.vision import views as vv
 
 
 def test_object_square_is_centred_on_the_box_with_margin_and_minimum():
@@ -30,7 +30,8 @@ def test_object_square_stays_inside_the_frame_and_fills_gaps_from_the_nearest_fr
 
 
 def test_views_of_a_sample_folder(tmp_path):
-    from collect import layout, video_file
+    from collect import layout
+    from collect.sample import video_file
 
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (5, 48, 64, 3), dtype=np.uint8)

@@ -26,8 +26,8 @@ from pathlib import Path
 
 from collect import atomic
 from collect.layout import DB_FILE, SETTINGS_FILE, STATE_DIR, db_path, list_sample_dirs, state_path
-from collect.preprocess import derive_seed
-from collect.vision_features import DEFAULT_INPUT_SIZE
+from collect.sample.preprocess import derive_seed
+from collect.vision.vgg_features import DEFAULT_INPUT_SIZE
 
 DEFAULT_TRIALS = 2
 DEFAULT_SEED = 0
@@ -117,11 +117,11 @@ class CorpusPlan:
 
 def vision_settings(settings: dict):
     """The VisionSettings of a stored settings record (None when it has no features)."""
-    from collect.vision_views import VisionSettings
+    from collect.vision.views import VisionSettings
 
     if not settings.get("features"):
         return None
-    from collect.vision_features import resolve_precision, weights_description
+    from collect.vision.vgg_features import resolve_precision, weights_description
 
     return VisionSettings(weights_description(settings["vgg_weights"]),
                           settings.get("vgg_view", "full"), int(settings["vgg_size"]),
@@ -240,7 +240,7 @@ def check_output_dir(out: Path) -> None:
 def check_vgg_weights(weights: str) -> None:
     """--vgg-weights must be usable (``vision_features.check_weights``; 'imagenet' is
     downloaded here, before any work); PlanError otherwise."""
-    from collect.vision_features import VisionWeightsError, check_weights
+    from collect.vision.vgg_features import VisionWeightsError, check_weights
 
     try:
         check_weights(weights)
@@ -302,8 +302,8 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
     `out` (and, for --vgg-weights imagenet, the downloaded weights in the torch hub cache).
     ``vision_change``: the plan may change an existing corpus's visual-feature settings."""
     from collect.language import VocabularyError, check_catalog
-    from collect.vision_features import PRECISIONS, VisionWeightsError, resolve_precision, resolve_weights
-    from collect.vision_views import VIEWS
+    from collect.vision.vgg_features import PRECISIONS, VisionWeightsError, resolve_precision, resolve_weights
+    from collect.vision.views import VIEWS
     from nico_sim.render.renderers import RENDERERS
 
     obj = parse_objects(objects)

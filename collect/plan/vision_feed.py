@@ -32,7 +32,7 @@ class FC6Feed:
 
     def __init__(self, corpus: Path | str, vision, order: Iterable[tuple[str, int]],
                  ready: Iterable[tuple[str, int]] = ()):
-        from collect.vision_features import FC6_DIM, PCAAccumulator
+        from collect.vision.vgg_features import FC6_DIM, PCAAccumulator
 
         self.corpus = Path(corpus)
         self.vision = vision

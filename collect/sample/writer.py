@@ -32,19 +32,19 @@ from pathlib import Path
 import numpy as np
 
 from collect import atomic
-from collect.boxes_file import boxes_csv
-from collect.corpus import SampleJob, vision_settings
 from collect.errors import EmilFormatError
-from collect.features_file import write_features
 from collect.language import label_text, label_words, phonemes
 from collect.layout import BOXES_FILE, CAMERAS, META_FILE, PNG_FOLDERS, TEACHER_VIDEO, sample_dir, video_name
-from collect.preprocess import sample_features
+from collect.plan.corpus_plan import SampleJob, vision_settings
 from collect.provenance import code_fingerprint, software_version
-from collect.sample_manifest import write_manifest
-from collect.sim_clock import FPS, frame_isotimes, isotime, sample_clock_offset_s
-from collect.synced_csv import SyncedData, write_camera_csvs
-from collect.video_file import crop_frames, write_video
-from collect.wav_file import write_wav
+from collect.sample.boxes_file import boxes_csv
+from collect.sample.features_file import write_features
+from collect.sample.preprocess import sample_features
+from collect.sample.sample_manifest import write_manifest
+from collect.sample.sim_clock import FPS, frame_isotimes, isotime, sample_clock_offset_s
+from collect.sample.synced_csv import SyncedData, write_camera_csvs
+from collect.sample.video_file import crop_frames, write_video
+from collect.sample.wav_file import write_wav
 
 
 def synced_rows(recording, start_offset_s: float) -> SyncedData:
@@ -115,7 +115,7 @@ def _write_pngs(folder: Path, frames: np.ndarray) -> None:
 def write_recording(corpus: Path | str, job: SampleJob, recording, settings: dict, fc6_model=None) -> Path:
     """Write the sample folder of `job` from `recording` and, with `fc6_model`, cache the
     right-eye fc6 features. The corpus's database is written by the finishing steps
-    (``finalize``), from the complete folders. Returns the sample folder."""
+    (``collect.plan.finishing``), from the complete folders. Returns the sample folder."""
     corpus = Path(corpus)
     offset = sample_clock_offset_s(job.sample_number)
     wav_stamp = isotime(offset)
@@ -142,7 +142,7 @@ def write_recording(corpus: Path | str, job: SampleJob, recording, settings: dic
         write_features(tmp, sample_features(tmp))
         atomic.write_text(tmp / META_FILE, json.dumps(meta, indent=1) + "\n")
         if fc6_model is not None:
-            from collect.vision_step import cache_fc6
+            from collect.plan.vision_step import cache_fc6
 
             cache_fc6(corpus, job.action, job.sample_number, tmp, fc6_model, vision_settings(settings))
         write_manifest(tmp, meta)

@@ -5,9 +5,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from collect.layout import CAMERAS, synced_csv_name
-from collect.sample_manifest import read_manifest
-from collect.synced_csv import SyncedData, read_synced_csv
-from collect.wav_file import find_wav
+from collect.sample.sample_manifest import read_manifest
+from collect.sample.synced_csv import SyncedData, read_synced_csv
+from collect.sample.wav_file import find_wav
 
 
 @dataclass

@@ -15,7 +15,6 @@ import numpy as np
 
 from collect import atomic
 from collect.errors import EmilFormatError
-from collect.features_file import read_features, write_features
 from collect.layout import (
     FEATURES_FILE,
     MANIFEST_FILE,
@@ -25,14 +24,15 @@ from collect.layout import (
     list_sample_dirs,
     state_path,
 )
-from collect.sample_manifest import refresh_manifest, sha256_file
-from collect.vision_views import VisionSettings
+from collect.sample.features_file import read_features, write_features
+from collect.sample.sample_manifest import refresh_manifest, sha256_file
+from collect.vision.views import VisionSettings
 
 
 def cache_fc6(corpus: Path | str, action: str, sample_number: int, folder: Path, model, vision) -> Path:
     """fc6 of a sample folder's right eye (``vision``: VisionSettings), stored float16 in the
     corpus's fc6 cache."""
-    from collect.vision_views import sample_fc6
+    from collect.vision.views import sample_fc6
 
     feats = sample_fc6(model, folder, vision)
     path = fc6_cache_path(corpus, vision, action, sample_number)
@@ -97,7 +97,7 @@ def vision_step(corpus: Path | str, model_loader: Callable, vision: VisionSettin
     """PCA of the corpus's fc6 features and `vi` in every sample (see the module docstring).
     ``feed`` (a ``vision_feed.FC6Feed`` of this run) holds the accumulation of the leading
     folders already; the rest are added here, in the same order."""
-    from collect.vision_features import FC6_DIM, VI_DIM, PCAAccumulator, save_pca
+    from collect.vision.vgg_features import FC6_DIM, VI_DIM, PCAAccumulator, save_pca
 
     corpus = Path(corpus)
     dirs = list_sample_dirs(corpus)
@@ -148,7 +148,7 @@ class FC6Loader:
 
         import torch
 
-        from collect.vision_features import load_fc6_model
+        from collect.vision.vgg_features import load_fc6_model
 
         torch.set_num_threads(1)
         with warnings.catch_warnings():

@@ -40,13 +40,13 @@ import numpy as np
 from scipy.linalg.blas import dsyrk
 
 from collect.errors import EmilFormatError
-from collect.features_file import write_npz
 from collect.layout import VISION_PCA_FILE  # noqa: F401 (VISION_PCA_FILE: re-exported)
-from collect.sample_manifest import sha256_file
+from collect.sample.features_file import write_npz
+from collect.sample.sample_manifest import sha256_file
 
 FC6_DIM = 4096
 VI_DIM = 19
-DEFAULT_INPUT_SIZE = 64  # the corpus default (collect.corpus.DEFAULT_VGG_SIZE)
+DEFAULT_INPUT_SIZE = 64  # the corpus default (collect.plan.corpus_plan.DEFAULT_VGG_SIZE)
 DEFAULT_BATCH = 32
 PRECISIONS = ("fp32", "bf16")
 MIN_INPUT_SIZE = 32
@@ -356,7 +356,7 @@ def fc6_features(model, frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE
     torch = _torch()
     if batch_size < 1:
         raise ValueError(f"batch size must be >= 1, got {batch_size}")
-    from collect.vgg_fused import fused_forward
+    from collect.vision.vgg_fused import fused_forward
 
     dtype = next(model.parameters()).dtype
     out = []

@@ -9,7 +9,7 @@ import numpy as np
 
 from collect import atomic
 from collect.errors import EmilFormatError
-from collect.sim_clock import FPS
+from collect.sample.sim_clock import FPS
 
 
 def write_video(path: Path | str, frames: np.ndarray, fps: float = FPS) -> Path:

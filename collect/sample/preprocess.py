@@ -32,10 +32,10 @@ from typing import Mapping, TypeVar
 import numpy as np
 
 from collect.layout import synced_csv_name
-from collect.motor_columns import ARM_MOTORS, MOTORS, normalise_currents, normalise_positions
-from collect.sim_clock import FPS
-from collect.synced_csv import SyncedData, read_synced_csv
-from collect.wav_file import audio_offset_s, find_wav, read_wav
+from collect.sample.motor_columns import ARM_MOTORS, MOTORS, normalise_currents, normalise_positions
+from collect.sample.sim_clock import FPS
+from collect.sample.synced_csv import SyncedData, read_synced_csv
+from collect.sample.wav_file import audio_offset_s, find_wav, read_wav
 
 N_MFCC = 13
 MFCC_WINDOW_S = 0.060

@@ -25,10 +25,11 @@ from typing import Iterator
 
 import numpy as np
 
-from collect import layout, video_file
-from collect.boxes_file import read_boxes
+from collect import layout
 from collect.errors import EmilFormatError
 from collect.layout import BOXES_FILE
+from collect.sample import video_file
+from collect.sample.boxes_file import read_boxes
 
 VIEWS: tuple[str, ...] = ("full", "table", "object")
 OBJECT_MARGIN = 1.6
@@ -124,7 +125,7 @@ def view_batches(sample_dir: Path | str, view: str, size: int,
 def sample_fc6(model, sample_dir: Path | str, settings: VisionSettings,
                batch_size: int = 32) -> np.ndarray:
     """fc6 [T, 4096] (float16, as cached) of one sample folder's right eye in ``settings.view``."""
-    from collect.vision_features import fc6_features
+    from collect.vision.vgg_features import fc6_features
 
     parts = [fc6_features(model, b, settings.size, batch_size)
              for b in view_batches(sample_dir, settings.view, settings.size, batch_size)]

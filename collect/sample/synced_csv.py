@@ -13,7 +13,7 @@ import numpy as np
 from collect import atomic
 from collect.errors import EmilFormatError
 from collect.layout import synced_csv_name
-from collect.motor_columns import CSV_COLUMNS, MOTORS, normalise_currents, normalise_positions
+from collect.sample.motor_columns import CSV_COLUMNS, MOTORS, normalise_currents, normalise_positions
 
 
 @dataclass

@@ -6,7 +6,7 @@ them is simply finished by the next one:
    (``sample_db.rebuild_db``);
 2. vision, with visual features: fc6 per sample, one PCA over the corpus, ``vi`` in every
    features.npz, ``vision_pca.npz`` (``vision_step``; skipped when up to date);
-3. the packed training sets (``pack_corpus``);
+3. the packed training sets (``collect.corpus.packing``);
 4. the corpus ``manifest.json`` (``corpus_manifest``), last: its presence says the corpus is
    finished;
 5. with --plots, the overview figures (``plots``).
@@ -23,11 +23,11 @@ def finish_corpus(plan, quiet: bool = False, missing: list[str] = (), feed=None)
     """Run the finishing steps of ``plan`` (a CorpusPlan) in order; returns the vision
     weights description (None without visual features or samples). ``feed``: the run's
     ``vision_feed.FC6Feed``, the PCA's accumulation done while the samples recorded."""
-    from collect.corpus_manifest import write_corpus_manifest
+    from collect.corpus.corpus_manifest import write_corpus_manifest
+    from collect.corpus.packing import pack_corpus
+    from collect.corpus.sample_db import rebuild_db
     from collect.language import vocabulary as catalog_vocabulary
-    from collect.pack_corpus import pack_corpus
-    from collect.sample_db import rebuild_db
-    from collect.vision_step import run_vision_step
+    from collect.plan.vision_step import run_vision_step
 
     corpus = plan.out
     say = (lambda s: None) if quiet else (lambda s: print(s, file=sys.stderr))
@@ -45,7 +45,7 @@ def finish_corpus(plan, quiet: bool = False, missing: list[str] = (), feed=None)
                 teacher=plan.teacher_data)
     write_corpus_manifest(corpus, settings, vocab, vision, missing=sorted(missing))
     if plan.plots:
-        from collect.plots import write_plots
+        from collect.export.plots import write_plots
 
         write_plots(corpus)
     return vision.weights if vision is not None else None

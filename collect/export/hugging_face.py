@@ -26,12 +26,13 @@ from typing import Callable
 
 import numpy as np
 
-from collect import atomic, features_file, layout, motor_columns, sample_manifest, synced_csv, wav_file
-from collect.boxes_file import read_boxes
+from collect import atomic, layout
+from collect.corpus.packing import sample_rows
 from collect.errors import EmilFormatError
 from collect.extras import require
 from collect.language import encode_phonemes
-from collect.pack_corpus import sample_rows
+from collect.sample import features_file, motor_columns, sample_manifest, synced_csv, wav_file
+from collect.sample.boxes_file import read_boxes
 
 FORMATS = ("hf",)
 SHARD_BYTES = 256 << 20  # about this many bytes of wav + video per shard
@@ -114,7 +115,7 @@ def _storage_features(feats):
 
 
 def sample_record(sample_dir: Path, streams: dict) -> dict:
-    """One row of the dataset from a sample folder and its `pack_corpus.sample_rows` entry."""
+    """One row of the dataset from a sample folder and its `collect.corpus.packing.sample_rows` entry."""
     m = sample_manifest.read_manifest(sample_dir)
     right = synced_csv.read_synced_csv(sample_dir / layout.synced_csv_name("right"))
     wav = wav_file.find_wav(sample_dir)
@@ -161,8 +162,8 @@ def check_export(corpus: Path | str, out: Path | str, fmt: str = "hf") -> list[P
 
 def _stream_settings(corpus: Path, dirs: list[Path]) -> tuple[str, bool]:
     """(sensorimotor key of the packed sets, whether every sample has `vi`)."""
-    from collect.corpus import read_settings
-    from collect.corpus_manifest import read_corpus_manifest
+    from collect.corpus.corpus_manifest import read_corpus_manifest
+    from collect.plan.corpus_plan import read_settings
 
     settings = read_settings(corpus) or (read_corpus_manifest(corpus) or {}).get("settings") or {}
     with_vi = all("vi" in features_file.read_features(d) for d in dirs)
@@ -208,8 +209,8 @@ def dataset_card(corpus: Path, out_name: str, n_rows: int, with_vi: bool) -> str
     """README.md of the export: loading, columns, the corpus's summary and settings, licences."""
     from importlib.resources import files
 
-    from collect.corpus import PlanError
-    from collect.info import corpus_info, format_info
+    from collect.corpus.info import corpus_info, format_info
+    from collect.plan.corpus_plan import PlanError
 
     try:
         info = corpus_info(corpus)

@@ -27,11 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
-from collect import atomic, emil_sample, layout, motor_columns, sim_clock, synced_csv, video_file, wav_file
-from collect.boxes_file import read_boxes
+from collect import atomic, layout
 from collect.errors import EmilFormatError
 from collect.extras import require
 from collect.layout import TEACHER_VIDEO
+from collect.sample import motor_columns, reader, sim_clock, synced_csv, video_file, wav_file
+from collect.sample.boxes_file import read_boxes
 
 APP_ID = "nico_emil_sim"
 TIMELINE = "time"
@@ -47,7 +48,7 @@ TOUCH_AXES = ("x", "y", "z")
 TEXT_ENTITIES = ("sample/label", "sample/outcome", "sample/phases")
 
 
-def default_output(sample: emil_sample.EmilSample) -> Path:
+def default_output(sample: reader.EmilSample) -> Path:
     """`<action>_<number>.rrd` in the current folder."""
     return Path(f"{sample.manifest['action']}_{sample.manifest['sample_number']}.rrd")
 
@@ -112,7 +113,7 @@ def _log_video(rr, rec, entity: str, path: Path, times: np.ndarray) -> int:
     return k
 
 
-def _log_boxes(rr, rec, sample: emil_sample.EmilSample, times: np.ndarray) -> None:
+def _log_boxes(rr, rec, sample: reader.EmilSample, times: np.ndarray) -> None:
     boxes = read_boxes(sample.path)
     n = min(len(boxes), len(times))
     boxes = boxes[:n]
@@ -148,7 +149,7 @@ def spectrogram_frames(audio: np.ndarray, sample_rate: int) -> tuple[np.ndarray,
     image k shows the SPEC_WINDOW_S seconds before its time, low frequencies at the bottom."""
     import librosa
 
-    from collect.preprocess import mono
+    from collect.sample.preprocess import mono
 
     hop = int(round(SPEC_HOP_S * sample_rate))
     mel = librosa.feature.melspectrogram(y=mono(audio), sr=sample_rate, n_fft=4 * hop, hop_length=hop,
@@ -201,7 +202,7 @@ def record_sample(sample_dir: Path | str, out: Path | str | None = None, spawn: 
     atomically, or stream it to a spawned viewer (`spawn`). Returns the file written.
     Raises EmilFormatError for a folder that is not a sample, MissingExtra without rerun-sdk."""
     rr = require("rerun", "rerun-sdk", "viz")
-    sample = emil_sample.read_sample(sample_dir)
+    sample = reader.read_sample(sample_dir)
     teacher = (sample.path / TEACHER_VIDEO).is_file()
     rec = rr.RecordingStream(APP_ID, recording_id=sample.sample_id)
     rec.set_log_time_enabled(False)

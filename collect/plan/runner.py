@@ -1,5 +1,5 @@
 """The corpus run: record the plan's missing samples in parallel worker processes, then
-redo the corpus-level steps (``finalize``), with a progress bar and a closing summary.
+redo the corpus-level steps (``collect.plan.finishing``), with a progress bar and a closing summary.
 
 Workers are "spawn" processes, each holding one PyBullet client at a time (one
 ``record_sample`` after another) and, with features, its own VGG16-fc6 model (torch
@@ -36,12 +36,12 @@ from pathlib import Path
 from typing import Callable
 
 from collect import atomic
-from collect.corpus import CorpusPlan, SampleJob, write_settings
 from collect.errors import EmilFormatError
-from collect.finalize import finish_corpus
 from collect.layout import CORPUS_MANIFEST, RUN_LOCK, list_sample_dirs, sample_dir, state_path, timing_path
-from collect.sample_manifest import read_manifest
-from collect.vision_feed import FC6Feed, folder_key
+from collect.plan.corpus_plan import CorpusPlan, SampleJob, write_settings
+from collect.plan.finishing import finish_corpus
+from collect.plan.vision_feed import FC6Feed, folder_key
+from collect.sample.sample_manifest import read_manifest
 
 # --------------------------------------------------------------------------------------
 # Worker side
@@ -55,7 +55,7 @@ def _init_worker(features: bool, vgg_weights: str, precision: str) -> None:
 
     torch.set_num_threads(1)
     if features:
-        from collect.vision_step import FC6Loader
+        from collect.plan.vision_step import FC6Loader
 
         _WORKER["model"] = FC6Loader(vgg_weights, precision)()
 
@@ -64,7 +64,7 @@ def record_job(corpus: str, job: SampleJob, settings: dict) -> dict:
     """Record and write one sample (runs in a worker); returns its result record."""
     import resource
 
-    from collect.sample_writer import write_recording
+    from collect.sample.writer import write_recording
     from nico_sim.recording import RecordingSettings, record_sample
     from nico_sim.render.cameras import CameraSettings
 
@@ -300,7 +300,7 @@ def _lock(corpus: Path):
     """Hold <corpus>/.collect/run.lock for the run (one run per corpus at a time)."""
     import fcntl
 
-    from collect.corpus import PlanError
+    from collect.plan.corpus_plan import PlanError
 
     state_path(corpus).mkdir(parents=True, exist_ok=True)
     fh = open(state_path(corpus, RUN_LOCK), "w")

@@ -1,4 +1,4 @@
-"""The rules of one sample folder (``verify_sample``; ``collect.verify`` runs them over a
+"""The rules of one sample folder (``verify_sample``; ``collect.corpus.verify`` runs them over a
 corpus and adds the corpus rules), and the table of every rule (RULES).
 
 EMIL's own rules (per sample): at least MIN_FRAMES frames; each camera's frame count
@@ -14,7 +14,7 @@ values and exactly one row per right-camera CSV row; the manifest's address, lab
 and phonemes agree with the action and object name (words pronounceable, phonemes in the
 inventory); every file's sha256 matches the manifest and no file is unlisted.
 right_cam_boxes.csv has one row per right-camera frame.
-Corpus level (``collect.verify``): db rows and sample folders match one to one; no stale
+Corpus level (``collect.corpus.verify``): db rows and sample folders match one to one; no stale
 temporary files or folders; samples with `vi` have the corpus's vision_pca.npz; the corpus
 manifest exists and its checksums match; the packed sets hold exactly the corpus's samples.
 
@@ -28,10 +28,11 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from collect import features_file, layout, motor_columns, sample_manifest, sim_clock, synced_csv, video_file, wav_file
-from collect.boxes_file import read_boxes
+from collect import layout
 from collect.errors import EmilFormatError
 from collect.language import PHONEME_INDEX, VocabularyError, check_vocabulary, label_words, phonemes
+from collect.sample import features_file, motor_columns, sample_manifest, sim_clock, synced_csv, video_file, wav_file
+from collect.sample.boxes_file import read_boxes
 
 MIN_FRAMES = 100
 MAX_CAMERA_DIFF = 3

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from collect import features_file, layout, sample_manifest, sim_clock, video_file
+from collect import layout
 from collect.layout import PLOTS_DIR
+from collect.sample import features_file, sample_manifest, sim_clock, video_file
 
 
 def write_plots(corpus: Path | str) -> list[Path]:

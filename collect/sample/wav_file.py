@@ -10,8 +10,8 @@ import numpy as np
 from collect import atomic
 from collect.errors import EmilFormatError
 from collect.layout import synced_csv_name, wav_name
-from collect.sim_clock import parse_isotime, seconds_between
-from collect.synced_csv import read_synced_csv
+from collect.sample.sim_clock import parse_isotime, seconds_between
+from collect.sample.synced_csv import read_synced_csv
 
 WAV_SAMPLE_RATE = 48000
 WAV_CHANNELS = 2
