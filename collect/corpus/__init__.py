@@ -1,0 +1,2 @@
+"""A whole corpus: the sample database, the corpus manifest, packing, a synthetic corpus, info
+and verification."""
