@@ -13,7 +13,13 @@ import numpy as np
 from collect import atomic
 from collect.language import PHONEME_INVENTORY
 from collect.layout import (
-    CORPUS_MANIFEST, DB_FILE, MANIFEST_FILE, PACKED_DIR, VISION_PCA_FILE, list_sample_dirs, packed_path,
+    CORPUS_MANIFEST,
+    DB_FILE,
+    MANIFEST_FILE,
+    PACKED_DIR,
+    VISION_PCA_FILE,
+    list_sample_dirs,
+    packed_path,
 )
 from collect.provenance import software_version
 from collect.sample.sample_manifest import read_manifest, sha256_file

@@ -8,10 +8,10 @@ from pathlib import Path
 
 from collect import layout
 from collect.corpus import sample_db
-from collect.sample import sample_manifest, sim_clock
-from collect.plan.corpus_plan import check_corpus_dir, read_settings
 from collect.errors import EmilFormatError
 from collect.layout import CORPUS_MANIFEST, packed_path
+from collect.plan.corpus_plan import check_corpus_dir, read_settings
+from collect.sample import sample_manifest, sim_clock
 
 
 def _folder_size(path: Path) -> int:

@@ -18,12 +18,12 @@ from typing import Sequence
 
 import numpy as np
 
-from collect.sample import features_file, sample_manifest
 from collect import layout
 from collect.errors import EmilFormatError
 from collect.language import TEACHER_VARIANTS_PER_SAMPLE, teacher_variants
 from collect.layout import packed_path
 from collect.packed import pack_rows, write_packed
+from collect.sample import features_file, sample_manifest
 from collect.sample.preprocess import derive_seed, teacher_streams
 
 

@@ -15,12 +15,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from collect import atomic
+from collect.corpus.sample_db import read_samples
 from collect.errors import EmilFormatError
-from collect.sample.features_file import read_features
 from collect.language import TEACHER_VARIANTS_PER_SAMPLE
 from collect.layout import DB_FILE, FEATURES_FILE, VISION_PCA_FILE, db_path, list_sample_dirs, packed_path
 from collect.sample.checks import RULES, Failure, _Collector, verify_sample  # noqa: F401 (RULES: re-exported)
-from collect.corpus.sample_db import read_samples
+from collect.sample.features_file import read_features
 from collect.sample.sample_manifest import read_manifest
 
 
@@ -104,8 +104,8 @@ def _check_packed(out: _Collector, corpus: Path, ids: list[str], teacher_pairs: 
 def verify_corpus(corpus: Path | str, decode_videos: bool = True) -> tuple[list[Failure], int]:
     """All failures of a corpus (every sample's, then the corpus rules) and its number of
     samples. PlanError for a folder that is no corpus (``corpus.check_corpus_dir``)."""
-    from collect.plan.corpus_plan import check_corpus_dir, read_settings
     from collect.corpus.corpus_manifest import read_corpus_manifest
+    from collect.plan.corpus_plan import check_corpus_dir, read_settings
 
     corpus = check_corpus_dir(corpus)
     manifest = read_corpus_manifest(corpus)
