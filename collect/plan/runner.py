@@ -25,11 +25,13 @@ moment and starting the same command again gives the same corpus as one uninterr
 from __future__ import annotations
 
 import json
+import signal
 import sys
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -203,7 +205,8 @@ def _record_local(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar
         while queue or running:
             while queue and len(running) < 2 * workers:
                 job = queue.pop(0)
-                running[pool.submit(record_job, str(corpus), job, settings)] = job
+                with _sigint_held():  # submit starts the workers
+                    running[pool.submit(record_job, str(corpus), job, settings)] = job
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             for fut in done:
                 job = running.pop(fut)
@@ -216,10 +219,26 @@ def _record_local(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar
                     queue, running = [], {}
                     break
                 _finished(corpus, res, summary, bar, on_done)
-    except BaseException:
+    except BaseException:  # Ctrl-C or an error here: stop the workers now, not after their samples
+        workers_now = list((pool._processes or {}).values())  # (private: public only from 3.14)
         pool.shutdown(wait=False, cancel_futures=True)
+        for proc in workers_now:  # what each was writing is a temporary folder, removed by the next run
+            proc.terminate()
         raise
     pool.shutdown(wait=True)
+
+
+@contextmanager
+def _sigint_held():
+    """SIGINT held back in this thread while it starts worker processes: they inherit the
+    mask, so Ctrl-C, which reaches the whole process group, interrupts only this process,
+    which then stops the workers (the same as ``kill -INT`` of this process alone); a SIGINT
+    that arrives meanwhile is delivered here when the block ends."""
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 def _record_ray(ray, plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar, on_done=None) -> None:
