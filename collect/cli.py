@@ -99,15 +99,18 @@ def _execute(plan, args: argparse.Namespace) -> int:
     if problem:
         return _error(problem)
     n = len(plan.jobs())
-    if plan.features:
-        print(f"visual features: VGG16 fc6 of the {plan.vgg_view} view at {plan.vgg_size} px in "
-              f"{plan.vgg_precision}, PCA to 19 dims", file=sys.stderr)
-    print(f"corpus {plan.out}: {n} samples ({len(plan.objects)} objects x {len(plan.actions)} actions x "
-          f"{plan.trials} trials) at {plan.width}x{plan.height} ({plan.renderer}), "
-          + (f"Ray tasks on {address}" if address else f"{plan.workers} workers")
-          + (" (Ray)" if engine == "ray" and not address else ""), file=sys.stderr)
+
+    def header() -> None:  # once the corpus is this run's: a refused run prints only its error line
+        if plan.features:
+            print(f"visual features: VGG16 fc6 of the {plan.vgg_view} view at {plan.vgg_size} px in "
+                  f"{plan.vgg_precision}, PCA to 19 dims", file=sys.stderr)
+        print(f"corpus {plan.out}: {n} samples ({len(plan.objects)} objects x {len(plan.actions)} actions x "
+              f"{plan.trials} trials) at {plan.width}x{plan.height} ({plan.renderer}), "
+              + (f"Ray tasks on {address}" if address else f"{plan.workers} workers")
+              + (" (Ray)" if engine == "ray" and not address else ""), file=sys.stderr)
+
     try:
-        summary = run_corpus(plan, quiet=args.quiet, engine=engine, ray_address=address)
+        summary = run_corpus(plan, quiet=args.quiet, engine=engine, ray_address=address, on_locked=header)
     except (PlanError, RayUnavailable) as exc:
         return _error(str(exc))
     except KeyboardInterrupt:

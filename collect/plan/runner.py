@@ -295,15 +295,18 @@ def _vision_feed(plan: CorpusPlan, pending: list[SampleJob]) -> FC6Feed | None:
 
 
 def run_corpus(plan: CorpusPlan, quiet: bool = False, engine: str = "local",
-               ray_address: str | None = None) -> Summary:
+               ray_address: str | None = None, on_locked: Callable[[], None] | None = None) -> Summary:
     """Record what is missing (in local processes, or with ``engine`` "ray" as Ray tasks on
     the cluster at ``ray_address``, default a local one of plan.workers CPUs), then finish
-    the corpus here; returns the summary."""
+    the corpus here; returns the summary. ``on_locked`` is called once the corpus is this
+    run's (its lock held), before any work."""
     t0 = time.perf_counter()
     corpus = plan.out
     corpus.mkdir(parents=True, exist_ok=True)
     lock = _lock(corpus)
     try:
+        if on_locked is not None:
+            on_locked()
         if engine != "ray":
             return _run_locked(plan, quiet, t0)
         from collect.ray_engine import check_shared_folder, cluster
@@ -322,7 +325,7 @@ def _lock(corpus: Path):
     from collect.plan.corpus_plan import PlanError
 
     state_path(corpus).mkdir(parents=True, exist_ok=True)
-    fh = open(state_path(corpus, RUN_LOCK), "w")
+    fh = open(state_path(corpus, RUN_LOCK), "a")  # not "w": a refused run changes nothing
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
