@@ -47,16 +47,17 @@ def _noun(words: np.ndarray) -> str:
     return filled[-1] if filled else ""
 
 
-def label_ceilings(packed: PackedSet) -> dict[str, float]:
-    """The ceilings (fractions) of the packed set's own phoneme labels."""
-    verbs = [str(a) for a in packed.action]
-    colours = [str(c) for c in packed.object_color]
-    nouns = [_noun(w) for w in packed.words]
-    objects = [str(o) for o in packed.object_name]
+def label_ceilings(packed: PackedSet, rows: np.ndarray | None = None) -> dict[str, float]:
+    """The ceilings (fractions) of the packed set's own phoneme labels (of ``rows`` only, if given)."""
+    rows = np.arange(packed.n_pairs) if rows is None else np.asarray(rows, dtype=np.int64)
+    verbs = [str(a) for a in packed.action[rows]]
+    colours = [str(c) for c in packed.object_color[rows]]
+    nouns = [_noun(w) for w in packed.words[rows]]
+    objects = [str(o) for o in packed.object_name[rows]]
     keys = {"nothing": [0] * len(verbs), "verb": verbs,
             "verb + colour": list(zip(verbs, colours)), "verb + noun": list(zip(verbs, nouns)),
             "verb + object": list(zip(verbs, objects))}
-    phonemes = packed.phonemes.astype(np.int64)
+    phonemes = packed.phonemes[rows].astype(np.int64)
     return {name: majority_accuracy(phonemes, keys[name]) for name in CEILINGS}
 
 

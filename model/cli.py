@@ -15,9 +15,11 @@ from collect.packed import CorpusError
 from collect.ray_engine import ENGINES, engine_error
 from model.config import DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
 from model.ctrnn import VARIANTS
+from model.draws import draw_dir
 from model.errors import ModelError
 from model.fused import IMPLEMENTATIONS, PRECISION_CHOICES, resolve_precision
 from model.input_norm import INPUT_NORMS
+from model.splits import HOLDOUTS
 
 PROG = "nico-model"
 TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConfig.modalities),
@@ -26,7 +28,8 @@ TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConf
                   "epochs": TrainConfig.epochs, "patience": TrainConfig.patience,
                   "seed": TrainConfig.seed, "checkpoint_every": TrainConfig.checkpoint_every,
                   "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start,
-                  "precision": "auto", "impl": ModelConfig.impl}
+                  "precision": "auto", "impl": ModelConfig.impl, "holdout": TrainConfig.holdout,
+                  "restarts": TrainConfig.restarts}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -46,6 +49,20 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    f"(default {TrainConfig.patience})")
     p.add_argument("--seed", type=int, default=None,
                    help=f"split k uses seed+k (default {TrainConfig.seed})")
+    p.add_argument("--holdout", choices=HOLDOUTS, default=None,
+                   help="what the validation and test parts hold out: sample (the paper's: random "
+                   "recorded samples, whose twin trial is often in training), pair (whole (action, "
+                   "object) pairs, each action and object seen in other pairs) or object (whole "
+                   "objects, every word of their names seen in other objects' labels) "
+                   f"(default {TrainConfig.holdout})")
+    p.add_argument("--restarts", type=int, default=None,
+                   help="re-initialisations of a split whose patience runs out below the stall line "
+                   "(validation accuracy halfway between the verb and verb + colour ceilings), >= 0 "
+                   f"(default {TrainConfig.restarts})")
+    p.add_argument("--draws", type=int, default=1,
+                   help="train the protocol this many times from other seeds (draw d: seeds "
+                   "seed + d * splits ...), in OUT/draw_DD/; results over the draws and over the "
+                   "pooled splits, >= 1 (default %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=int, default=None,
                    help="torch CPU threads (default: torch's choice; use 1 on a busy machine)")
@@ -63,7 +80,7 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    f"which (default {TRAIN_DEFAULTS['precision']})")
     p.add_argument("--impl", choices=IMPLEMENTATIONS, default=None,
                    help="native: the compiled recurrence (falls back to fused where it cannot be "
-                   "built); fused: the same loops in Python (the tables of sessions 4-6); reference: "
+                   "built); fused: the same loops in Python; reference: "
                    f"plain autograd (slow) (default {ModelConfig.impl})")
 
 
@@ -84,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--out", default=None, help="run directory (default runs/<model>-...)")
     train.add_argument("--resume", action="store_true", help="continue the run stored in --out")
     train.add_argument("--checkpoint-every", type=int, default=None, help="epochs between checkpoints")
+    train.add_argument("--jobs", type=int, default=1,
+                       help="draws trained at once, >= 1, each in its own process with --threads "
+                       "threads (default %(default)s)")
 
     for name, text in (("table1", "Table 1: CTRNN / MTRNN / AMTRNN x representation x data"),
                        ("table2", "Table 2: the AMTRNN on every subset of the modalities")):
@@ -147,9 +167,10 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
     if getattr(args, "resume", False):
         if out is None:
             raise ModelError("--resume needs --out RUNDIR (the run to continue)")
-        if not (out / "config.json").is_file():
-            raise ModelError(f"nothing to resume in {out} (no config.json)")
-        old = TrainConfig.load(out / "config.json")
+        stored_dir = out if getattr(args, "draws", 1) == 1 else draw_dir(out, 0)
+        if not (stored_dir / "config.json").is_file():
+            raise ModelError(f"nothing to resume in {stored_dir} (no config.json)")
+        old = TrainConfig.load(stored_dir / "config.json")
         stored = dict(old.to_dict(), **{
             "model": old.model.variant, "modalities": ",".join(old.model.modalities),
             "representation": old.model.representation, "loss": old.model.loss,
@@ -169,7 +190,9 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
                          splits=_value(args, "splits", stored), seed=_value(args, "seed", stored),
                          epochs=_value(args, "epochs", stored),
                          patience=_value(args, "patience", stored),
-                         checkpoint_every=_value(args, "checkpoint_every", stored), model=model)
+                         checkpoint_every=_value(args, "checkpoint_every", stored),
+                         holdout=_value(args, "holdout", stored),
+                         restarts=_value(args, "restarts", stored), model=model)
     if representation == "word" and config.glove is None:
         raise ModelError("the word representation needs --glove PATH, a GloVe-format text file "
                          "(one word and its vector per line); GloVe itself is not shipped here")
@@ -187,7 +210,8 @@ def _table_config(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(corpus=str(Path(args.corpus).resolve()), model=model,
                        glove=None if glove is None else str(Path(glove).resolve()),
                        splits=_value(args, "splits", None), seed=_value(args, "seed", None),
-                       epochs=_value(args, "epochs", None), patience=_value(args, "patience", None))
+                       epochs=_value(args, "epochs", None), patience=_value(args, "patience", None),
+                       holdout=_value(args, "holdout", None), restarts=_value(args, "restarts", None))
 
 
 def _check_corpus(config: TrainConfig, modalities: tuple[str, ...], teacher: bool) -> None:
@@ -240,6 +264,10 @@ def run(args: argparse.Namespace) -> int:
         if args.threads < 1:
             raise ModelError(f"--threads must be at least 1, got {args.threads}")
         torch.set_num_threads(args.threads)
+    if args.draws < 1:
+        raise ModelError(f"--draws must be at least 1, got {args.draws}")
+    if args.command == "train" and args.draws > 1:
+        return _train_draws(args)
     if args.command == "train":
         from model.protocol import train_run
 
@@ -250,8 +278,14 @@ def run(args: argparse.Namespace) -> int:
         for metric, (mean, se) in result.summary.items():
             print(f"{metric}: {mean:.3f} ± {se:.3f} % ({len(result.per_split)} splits)")
         print(f"epochs run per split: {' '.join(map(str, result.epochs))} "
-              f"(best at {' '.join(map(str, result.best_epochs))})")
+              f"(best at {' '.join(map(str, result.best_epochs))}; restarts "
+              f"{' '.join(map(str, result.restarts))})")
         print(ceilings_line(result.ceilings))
+        print(f"holdout {result.holdout}: test labels seen verbatim in training "
+              f"{result.seen_label_percent:.1f} %")
+        for k, missing in enumerate(result.unknown):
+            if missing:
+                print(f"split {k}: held out but never seen in training: {', '.join(missing)}")
         print(f"run directory: {out}")
         return 0
     from model.experiments import run_table1, run_table2
@@ -267,13 +301,37 @@ def run(args: argparse.Namespace) -> int:
     if args.command == "table1":
         _check_corpus(base, base.model.modalities, args.teacher)
         path = run_table1(base, out, teacher=args.teacher, progress=not args.no_progress,
-                          jobs=args.jobs, threads=args.threads, **engine)
+                          jobs=args.jobs, threads=args.threads, draws=args.draws, **engine)
     else:
         _check_corpus(dataclasses.replace(base, glove=None), ("au", "sm", "vi"), args.teacher)
         path = run_table2(base, out, teacher=args.teacher, progress=not args.no_progress,
-                          jobs=args.jobs, threads=args.threads, **engine)
+                          jobs=args.jobs, threads=args.threads, draws=args.draws, **engine)
     print(path.read_text(), end="")
     print(f"written: {path} and {path.with_suffix('.csv')}")
+    return 0
+
+
+def _train_draws(args: argparse.Namespace) -> int:
+    """``model train --draws N``: the protocol N times from other seeds, then both spreads."""
+    from model.ceilings import ceilings_line
+    from model.draws import draw_config, summary_lines, write_draws
+    from model.experiments import run_cells
+
+    config, out = train_config(args)
+    if args.jobs < 1:
+        raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
+    dirs = [draw_dir(out, d) for d in range(args.draws)]
+    if not args.resume and any((d / "config.json").exists() for d in dirs):
+        raise ModelError(f"{out} already holds draws; pass --resume or choose another --out")
+    results = run_cells([(draw_config(config, d), dirs[d]) for d in range(args.draws)],
+                        not args.no_progress, args.jobs, args.threads)
+    path = write_draws(out, config, results)
+    for line in summary_lines(results):
+        print(line)
+    print(ceilings_line(results[0].ceilings))
+    print(f"holdout {config.holdout}: test labels seen verbatim in training "
+          f"{sum(r.seen_label_percent for r in results) / len(results):.1f} %")
+    print(f"written: {path}")
     return 0
 
 

@@ -3,7 +3,9 @@
 Defaults are the paper's (Figure 1 and section 3): encoders [IO, 40, 23] with tau0
 [2, 20, 700], decoder [44, 80, 23] with tau0 [2, 5, 50], 12 Csc units everywhere; RMSprop
 with learning rate 0.01, batch 30, at most 5000 epochs, early stopping on validation loss,
-10 random 75/12.5/12.5 % sub-samplings.
+10 random 75/12.5/12.5 % sub-samplings. Beyond the paper: the hold-out protocol of the
+sub-samplings (``holdout``, :mod:`model.splits`), and the re-initialisation of a split that
+stalls on the verb plateau (``restarts``, :func:`model.protocol.stall_line`).
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from model.ctrnn import VARIANTS
 from model.errors import ModelError
 from model.fused import IMPLEMENTATIONS, PRECISIONS
 from model.input_norm import INPUT_NORMS
+from model.splits import HOLDOUTS
 
 REPRESENTATIONS: tuple[str, ...] = ("phonetic", "word")
 LOSSES: tuple[str, ...] = ("ce", "mse")
@@ -57,7 +60,7 @@ class ModelConfig:
     decoder_tau0: tuple[float, float, float] = (2.0, 5.0, 50.0)
     csc: int = 12
     decoder_lead: int = 1
-    decoder_start: str = "reference"  # measured better on the default corpus (README, Results)
+    decoder_start: str = "zero-lead"  # the verb from the first output on (docs/results.md)
     input_norm: str = "standard"
     impl: str = "native"  # the C++ loop (model/native); "fused" where it cannot be built
     precision: str = "fp32"  # "bf16": the recurrences' products in bfloat16 (impl native only);
@@ -137,6 +140,8 @@ class TrainConfig:
     fractions: tuple[float, float, float] = (0.75, 0.125, 0.125)
     checkpoint_every: int = 10
     tau_every: int = 1
+    holdout: str = "sample"  # model.splits.HOLDOUTS: what the test parts hold out
+    restarts: int = 2  # re-initialisations of a split that stalls (model.protocol.stall_line)
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
@@ -148,6 +153,10 @@ class TrainConfig:
                 raise ModelError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
         if self.patience < 1:
             raise ModelError(f"--patience must be at least 1, got {self.patience}")
+        if self.holdout not in HOLDOUTS:
+            raise ModelError(f"unknown hold-out protocol {self.holdout!r}; allowed: {', '.join(HOLDOUTS)}")
+        if self.restarts < 0:
+            raise ModelError(f"--restarts must be at least 0, got {self.restarts}")
         if self.learning_rate <= 0:
             raise ModelError(f"learning rate must be positive, got {self.learning_rate}")
         if len(self.fractions) != 3 or min(self.fractions) <= 0 or abs(sum(self.fractions) - 1) > 1e-9:
@@ -164,6 +173,7 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: dict) -> TrainConfig:
         data = dict(data)
+        data.setdefault("restarts", 0)  # a run stored before restarts existed trains without them
         data["model"] = ModelConfig.from_dict(data.get("model", {}))
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)

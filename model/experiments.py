@@ -5,10 +5,13 @@ Each cell is one :func:`model.protocol.train_run` in its own run directory under
 a finished cell is reused and an interrupted one resumes, so re-running the command after an
 interruption continues where it stopped. With ``jobs`` > 1 the cells train in that many
 worker processes at once, each with its own torch thread count (a cell's result does not
-depend on which process trains it).
+depend on which process trains it). With ``draws`` > 1 every cell is trained that many times
+from other seeds (:mod:`model.draws`, in ``CELL/draw_DD/``): a cell then reads the mean over
+its draws ± the standard error of the draws' means, and the details give both spreads.
 """
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import os
 import sys
@@ -23,6 +26,7 @@ from model.ceilings import ceilings_line, label_ceilings
 from model.checkpoint import atomic_write_text
 from model.config import TrainConfig
 from model.ctrnn import VARIANTS
+from model.draws import aggregate, draw_config, draw_dir
 from model.errors import ModelError
 from model.protocol import RunResult, train_run
 from model.tables import TABLE2_BLOCKS, Cell, cells_csv, data_name, details_markdown, table1_markdown, table2_markdown
@@ -71,7 +75,7 @@ def _run_cells_ray(jobs: list[tuple[TrainConfig, Path]], progress: bool, workers
     return results  # type: ignore[return-value]
 
 
-def _run_cells(jobs: list[tuple[TrainConfig, Path]], progress: bool, workers: int,
+def run_cells(jobs: list[tuple[TrainConfig, Path]], progress: bool, workers: int,
                threads: int | None, engine: str = "local", address: str | None = None) -> list[RunResult]:
     """Train every (config, run directory) of ``jobs``: in this process when ``workers`` is 1,
     else in ``workers`` spawned processes with ``threads`` torch threads each (default: the
@@ -102,13 +106,42 @@ def _run_cells(jobs: list[tuple[TrainConfig, Path]], progress: bool, workers: in
     return results  # type: ignore[return-value]
 
 
-def _cell(row: str, column: str, result: RunResult, metric: str) -> Cell:
+@dataclasses.dataclass
+class _CellResult:
+    """A cell's figures: one run's, or the mean over its draws (``n`` = splits or draws)."""
+
+    summary: dict[str, tuple[float, float]]
+    n: int
+    ceilings: dict[str, float]
+    draws: list[RunResult]
+
+
+def _run_draws(cells: list[tuple[TrainConfig, Path]], draws: int, progress: bool, workers: int,
+               threads: int | None, engine: str, address: str | None) -> list[_CellResult]:
+    """Train every cell ``draws`` times (all draws of all cells share the workers)."""
+    if draws < 1:
+        raise ModelError(f"--draws must be at least 1, got {draws}")
+    jobs = [(c, d) if draws == 1 else (draw_config(c, k), draw_dir(d, k))
+            for c, d in cells for k in range(draws)]
+    results = run_cells(jobs, progress, workers, threads, engine, address)
+    out = []
+    for i in range(len(cells)):
+        runs = results[i * draws:(i + 1) * draws]
+        if draws == 1:
+            out.append(_CellResult(runs[0].summary, len(runs[0].per_split), runs[0].ceilings, runs))
+        else:
+            summary = {m: s.draws for m, s in aggregate(runs).items()}
+            out.append(_CellResult(summary, draws, runs[0].ceilings, runs))
+    return out
+
+
+def _cell(row: str, column: str, result: _CellResult, metric: str) -> Cell:
     mean, se = result.summary[metric]
-    return Cell(row, column, mean, se, len(result.per_split), metric)
+    return Cell(row, column, mean, se, result.n, metric)
 
 
 def _details(base: TrainConfig, names: list[str], configs: list[TrainConfig],
-             results: list[RunResult]) -> str:
+             results: list[_CellResult]) -> str:
     """The per-slot metrics of every cell and the label ceilings of the data they were
     trained on (the original set's, and the teacher set's where a cell used it), as Markdown.
     The ceilings are the ones each run stored; a run stored before they existed has them
@@ -121,12 +154,17 @@ def _details(base: TrainConfig, names: list[str], configs: list[TrainConfig],
     for flag in sorted({c.teacher for c in configs}):  # the original set first
         found = ceilings.get(flag) or label_ceilings(load_packed(base.corpus, teacher=flag))
         lines.append(("teacher data: " if flag else "") + ceilings_line(found))
+    seen = [run.seen_label_percent for r in results for run in r.draws]
+    lines.append(f"hold-out protocol {base.holdout}: test labels seen verbatim in training "
+                 f"{sum(seen) / len(seen):.1f} % (mean over the cells' splits)"
+                 + (f"; each cell over {results[0].n} draws (mean ± SE of the draws' means)"
+                    if len(results[0].draws) > 1 else ""))
     return "\n" + details_markdown({n: r.summary for n, r in zip(names, results)}, "\n\n".join(lines))
 
 
 def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
                progress: bool = True, jobs: int = 1, threads: int | None = None,
-               engine: str = "local", ray_address: str | None = None) -> Path:
+               engine: str = "local", ray_address: str | None = None, draws: int = 1) -> Path:
     """Train CTRNN, MTRNN and AMTRNN on the phonetic (and, with ``base.glove``, word)
     representation of the original (and, with ``teacher``, teacher) data; write
     ``table1.md`` and ``table1.csv`` in ``out``. Returns the Markdown path."""
@@ -143,7 +181,7 @@ def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
                 run_dir = out / f"{'teacher' if flag else 'original'}_{rep}_{variant}"
                 metric = "symbol_accuracy" if rep == "phonetic" else "word_accuracy"
                 plan.append(((variant, data_name(corpus, flag), rep), config, run_dir, metric))
-    results = _run_cells([(c, d) for _, c, d, _ in plan], progress, jobs, threads,
+    results = _run_draws([(c, d) for _, c, d, _ in plan], draws, progress, jobs, threads,
                          engine, ray_address)
     cells = {key: _cell(key[0], f"{key[1]} / {key[2]}", result, metric)
              for (key, _, _, metric), result in zip(plan, results)}
@@ -155,7 +193,7 @@ def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
 
 def run_table2(base: TrainConfig, out: str | Path, teacher: bool = False,
                progress: bool = True, jobs: int = 1, threads: int | None = None,
-               engine: str = "local", ray_address: str | None = None) -> Path:
+               engine: str = "local", ray_address: str | None = None, draws: int = 1) -> Path:
     """Train the phonetic AMTRNN on each of the 7 modality subsets; write ``table2.md/.csv``."""
     out = Path(out)
     corpus = Path(base.corpus).name
@@ -167,7 +205,7 @@ def run_table2(base: TrainConfig, out: str | Path, teacher: bool = False,
             config = replace(base, teacher=flag, model=model)
             run_dir = out / f"{'teacher' if flag else 'original'}_{combo.replace(',', '+')}"
             plan.append(((data_name(corpus, flag), combo), config, run_dir))
-    results = _run_cells([(c, d) for _, c, d in plan], progress, jobs, threads,
+    results = _run_draws([(c, d) for _, c, d in plan], draws, progress, jobs, threads,
                          engine, ray_address)
     cells = {key: _cell(key[0], key[1], result, "symbol_accuracy")
              for (key, _, _), result in zip(plan, results)}

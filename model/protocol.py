@@ -5,7 +5,7 @@ A run directory holds::
 
     config.json        the TrainConfig (model config included)
     coding.json        the output coding (symbols; word vectors in word mode)
-    splits.json        every split's seed and row indices
+    splits.json        every split's seed, row indices, hold-out protocol and held-out groups
     checkpoint.pt      the full training state (atomic writes; resumable with --resume)
     train.log          one line per epoch
     results.json       per-split test metrics and their mean / standard error
@@ -16,6 +16,12 @@ A run directory holds::
 Split ``k`` uses seed ``seed + k`` for its sub-sampling, its initialisation and its batch
 order; its members are independent, so training them side by side as one batched ensemble
 gives each the trajectory it would follow alone (up to floating-point summation order).
+
+A split *stalls* when its patience runs out while its best validation phoneme accuracy is
+below :func:`stall_line` (it has named the verb and not the objects: the verb plateau).
+Such a split is re-initialised (seed ``seed + k + RESTART_SEED_STRIDE * attempt``, the same
+sub-sampling and batch order) up to ``restarts`` times; its weights are the best on
+validation over all its attempts. Only validation figures decide, never test ones.
 """
 from __future__ import annotations
 
@@ -39,13 +45,14 @@ from model.errors import ModelError
 from model.grounding import GroundingModel
 from model.input_norm import member_statistics
 from model.metrics import mean_se
-from model.splits import Split, make_split
+from model.splits import Split, SplitKeys, make_holdout_split
 from model.targets import OutputCoding, make_coding, target_sequences
 from model.training import EnsembleTrainer
 
 METRICS: tuple[str, ...] = ("symbol_accuracy", "verb_accuracy", "object_accuracy",
                             "word_accuracy", "exact_match")
 CHECKPOINT_FORMAT = 1
+RESTART_SEED_STRIDE = 100_000  # attempt a of split seed s initialises from s + a * stride
 
 
 @dataclass
@@ -59,10 +66,23 @@ class RunResult:
     best_epochs: list[int]
     ceilings: dict[str, float] = dataclasses.field(default_factory=dict)
     patience_epochs: int | None = None  # the early-stopping patience in epochs (see patience_epochs)
+    holdout: str = "sample"
+    seen_label: list[float] = dataclasses.field(default_factory=list)  # per split, fractions
+    restarts: list[int] = dataclasses.field(default_factory=list)  # per split
+    unknown: list[list[str]] = dataclasses.field(default_factory=list)  # per split: unseen parts
+
+    @property
+    def seen_label_percent(self) -> float:
+        """Mean over the splits of the share of test labels seen verbatim in training (%)."""
+        values = [v for v in self.seen_label if math.isfinite(v)]
+        return 100.0 * float(np.mean(values)) if values else float("nan")
 
     def to_dict(self) -> dict:
         return {"per_split": self.per_split, "epochs": self.epochs,
                 "best_epochs": self.best_epochs, "patience_epochs": self.patience_epochs,
+                "holdout": self.holdout, "seen_label_fraction": self.seen_label,
+                "seen_label_percent": self.seen_label_percent, "restarts": self.restarts,
+                "unknown": self.unknown,
                 "summary_percent": {k: {"mean": m, "se": s} for k, (m, s) in self.summary.items()},
                 "label_ceilings_percent": {k: 100.0 * v for k, v in self.ceilings.items()}}
 
@@ -72,7 +92,23 @@ class RunResult:
         summary = {k: (v["mean"], v["se"]) for k, v in data["summary_percent"].items()}
         ceilings = {k: v / 100.0 for k, v in data.get("label_ceilings_percent", {}).items()}
         return cls(run_dir, data["per_split"], summary, data["epochs"], data["best_epochs"],
-                   ceilings, data.get("patience_epochs"))
+                   ceilings, data.get("patience_epochs"), data.get("holdout", "sample"),
+                   data.get("seen_label_fraction", []), data.get("restarts", []),
+                   data.get("unknown", []))
+
+
+def stall_line(packed: PackedSet, train_rows: np.ndarray) -> float:
+    """The validation phoneme accuracy (fraction) below which a split has stalled: halfway
+    between the verb-only and the verb + colour label ceilings of its training labels (a
+    learner below it has named the verb and hardly any of the object)."""
+    ceilings = label_ceilings(packed, train_rows)
+    return 0.5 * (ceilings["verb"] + ceilings["verb + colour"])
+
+
+def make_splits(packed: PackedSet, config: TrainConfig) -> list[Split]:
+    """Every split of a run, drawn under its hold-out protocol."""
+    keys = SplitKeys.of(packed)
+    return [make_holdout_split(keys, config.holdout, s, config.fractions) for s in config.split_seeds()]
 
 
 def patience_epochs(patience: int, sample_id: np.ndarray) -> int:
@@ -112,18 +148,22 @@ class _RunLog:
 class _State:
     """Early-stopping bookkeeping of every member."""
 
-    best_val: np.ndarray
+    best_val: np.ndarray  # over all attempts: the kept weights'
     best_epoch: np.ndarray
-    bad_epochs: np.ndarray
+    bad_epochs: np.ndarray  # since the current attempt's best
     stopped: np.ndarray
     history: dict
+    attempt_best_val: np.ndarray  # the current attempt's best validation loss
+    attempt_best_acc: np.ndarray  # and its validation phoneme accuracy
+    restarts: np.ndarray
 
     @classmethod
     def fresh(cls, members: int) -> _State:
         return cls(np.full(members, np.inf), np.zeros(members, dtype=np.int64),
                    np.zeros(members, dtype=np.int64), np.zeros(members, dtype=bool),
                    {"train_loss": [], "val_loss": [], "val_accuracy": [], "tau_epochs": [],
-                    "taus": {}})
+                    "taus": {}, "restarts": []},
+                   np.full(members, np.inf), np.full(members, np.nan), np.zeros(members, dtype=np.int64))
 
 
 def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
@@ -151,7 +191,7 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
 
     packed, coding, targets, model_config = prepare(config)
     seeds = config.split_seeds()
-    splits = [make_split(packed.sample_id, s, config.fractions) for s in seeds]
+    splits = make_splits(packed, config)
     run_dir.mkdir(parents=True, exist_ok=True)
     config.save(run_dir / "config.json")
     atomic_write_text(run_dir / "coding.json", json.dumps(coding.to_dict()) + "\n")
@@ -175,9 +215,28 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
     log = _RunLog(run_dir / "train.log")
     log.write(f"{'resume' if start else 'start'} {model_config.variant} "
               f"{'+'.join(model_config.modalities)} {model_config.representation} "
-              f"splits={len(seeds)} epochs={config.epochs} patience={config.patience} "
-              f"({patience} epochs, {len(packed.sample_id) / len(np.unique(packed.sample_id)):.1f} "
-              f"rows per scene) at epoch {start}")
+              f"splits={len(seeds)} holdout={config.holdout} epochs={config.epochs} "
+              f"patience={config.patience} ({patience} epochs, "
+              f"{len(packed.sample_id) / len(np.unique(packed.sample_id)):.1f} rows per scene) "
+              f"restarts={config.restarts} at epoch {start}")
+    if not start:
+        for split in splits:
+            log.write(split.describe())
+    stall = [stall_line(packed, s.train) for s in splits]
+
+    def restart(e: int, epoch: int) -> bool:
+        """Re-initialise member ``e`` if it stalled and has restarts left (validation only)."""
+        acc = state.attempt_best_acc[e]
+        if state.restarts[e] >= config.restarts or (math.isfinite(acc) and acc >= stall[e]):
+            return False
+        state.restarts[e] += 1
+        seed = seeds[e] + RESTART_SEED_STRIDE * int(state.restarts[e])
+        trainer.restart_member(e, seed)
+        state.attempt_best_val[e], state.attempt_best_acc[e], state.bad_epochs[e] = np.inf, np.nan, 0
+        state.history["restarts"].append([epoch, e, seed, float(acc)])
+        log.write(f"split {e} stalled (best validation accuracy {100 * acc:.1f} % < "
+                  f"{100 * stall[e]:.1f} %): attempt {int(state.restarts[e]) + 1} from seed {seed}")
+        return True
     train_rows = [s.train for s in splits]
     val_rows = [s.val for s in splits]
     name = f"{model_config.variant} {'+'.join(model_config.modalities)} {model_config.representation}"
@@ -198,7 +257,7 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
             val_acc = np.full(len(seeds), np.nan)
             for i, e in enumerate(members):
                 val_loss[e], val_acc[e] = val[i]["loss"], val[i]["symbol_accuracy"]
-            _early_stopping(state, epoch, val_loss, members, model, best, patience)
+            _early_stopping(state, epoch, val_loss, val_acc, members, model, best, patience, restart)
             state.history["train_loss"].append(train_loss.tolist())
             state.history["val_loss"].append(val_loss.tolist())
             state.history["val_accuracy"].append(val_acc.tolist())
@@ -228,25 +287,34 @@ def _mean(values: np.ndarray) -> float:
     return float(finite.mean()) if finite.size else float("nan")
 
 
-def _early_stopping(state: _State, epoch: int, val_loss: np.ndarray, members: list[int],
-                    model: GroundingModel, best: dict, patience: int) -> None:
-    improved = []
+def _early_stopping(state: _State, epoch: int, val_loss: np.ndarray, val_acc: np.ndarray,
+                    members: list[int], model: GroundingModel, best: dict, patience: int,
+                    restart=None) -> None:
+    """Keep each member's best weights; stop a member whose patience ran out, unless
+    ``restart(e, epoch)`` re-initialises it (a stalled split with restarts left)."""
+    improved, waiting = [], []
     for e in members:
         if not math.isfinite(val_loss[e]):
             state.stopped[e] = True  # diverged: keep its best weights
             continue
         if val_loss[e] < state.best_val[e]:
-            state.best_val[e], state.best_epoch[e], state.bad_epochs[e] = val_loss[e], epoch, 0
+            state.best_val[e], state.best_epoch[e] = val_loss[e], epoch
             improved.append(e)
+        if val_loss[e] < state.attempt_best_val[e]:
+            state.attempt_best_val[e], state.attempt_best_acc[e] = val_loss[e], val_acc[e]
+            state.bad_epochs[e] = 0
         else:
             state.bad_epochs[e] += 1
             if state.bad_epochs[e] >= patience:
-                state.stopped[e] = True
+                waiting.append(e)
     if improved:
         rows = torch.tensor(improved)
         with torch.no_grad():
             for key, value in model.state_dict().items():
                 best[key][rows] = value[rows]
+    for e in waiting:
+        if restart is None or not restart(e, epoch):
+            state.stopped[e] = True
 
 
 def _record_taus(state: _State, model: GroundingModel, epoch: int) -> None:
@@ -263,11 +331,13 @@ def _epoch_line(epoch, train_loss, val_loss, val_acc, state, seconds) -> str:
 
 
 def _history_tensors(history: dict) -> dict:
+    """The history as tensors; ``restarts`` [n, 4]: epoch, split, seed, the stalled accuracy."""
     return {"train_loss": torch.tensor(history["train_loss"], dtype=torch.float64),
             "val_loss": torch.tensor(history["val_loss"], dtype=torch.float64),
             "val_accuracy": torch.tensor(history["val_accuracy"], dtype=torch.float64),
             "tau_epochs": torch.tensor(history["tau_epochs"], dtype=torch.long),
-            "taus": {k: torch.stack(v) for k, v in history["taus"].items()}}
+            "taus": {k: torch.stack(v) for k, v in history["taus"].items()},
+            "restarts": torch.tensor(history.get("restarts", []), dtype=torch.float64).reshape(-1, 4)}
 
 
 def _save_checkpoint(path: Path, epoch: int, model: GroundingModel, trainer: EnsembleTrainer,
@@ -277,6 +347,9 @@ def _save_checkpoint(path: Path, epoch: int, model: GroundingModel, trainer: Ens
         "optimizer": trainer.optimizer.state_dict(), "best_model": best,
         "best_val": torch.from_numpy(state.best_val), "best_epoch": torch.from_numpy(state.best_epoch),
         "bad_epochs": torch.from_numpy(state.bad_epochs), "stopped": torch.from_numpy(state.stopped),
+        "attempt_best_val": torch.from_numpy(state.attempt_best_val),
+        "attempt_best_acc": torch.from_numpy(state.attempt_best_acc),
+        "restarts": torch.from_numpy(state.restarts),
         "history": _history_tensors(state.history)})
 
 
@@ -290,11 +363,18 @@ def _restore(checkpoint: dict, model: GroundingModel, trainer: EnsembleTrainer,
     state.best_epoch = checkpoint["best_epoch"].numpy().copy()
     state.bad_epochs = checkpoint["bad_epochs"].numpy().copy()
     state.stopped = checkpoint["stopped"].numpy().copy()
+    # a checkpoint written before restarts existed: one attempt, its best the overall best
+    state.attempt_best_val = checkpoint.get("attempt_best_val", checkpoint["best_val"]).numpy().copy()
+    if "attempt_best_acc" in checkpoint:
+        state.attempt_best_acc = checkpoint["attempt_best_acc"].numpy().copy()
+        state.restarts = checkpoint["restarts"].numpy().copy()
     hist = checkpoint["history"]
+    restarts = hist.get("restarts", torch.zeros(0, 4))
     state.history = {"train_loss": hist["train_loss"].tolist(), "val_loss": hist["val_loss"].tolist(),
                      "val_accuracy": hist["val_accuracy"].tolist(),
                      "tau_epochs": hist["tau_epochs"].tolist(),
-                     "taus": {k: list(v.unbind(0)) for k, v in hist["taus"].items()}}
+                     "taus": {k: list(v.unbind(0)) for k, v in hist["taus"].items()},
+                     "restarts": [[int(r[0]), int(r[1]), int(r[2]), float(r[3])] for r in restarts.tolist()]}
     return int(checkpoint["epoch"]), {k: v.clone() for k, v in checkpoint["best_model"].items()}
 
 
@@ -311,11 +391,15 @@ def _finish(run_dir: Path, config: TrainConfig, model_config: ModelConfig, model
     summary = {m: mean_se([100.0 * r[m] for r in per_split]) for m in METRICS}
     losses = np.array(state.history["train_loss"], dtype=float).reshape(-1, len(splits))
     epochs_run = np.isfinite(losses).sum(0).astype(int).tolist()
+    unknown = [sorted({w for part in s.unknown.values() for w in part}) for s in splits]
     result = RunResult(run_dir, per_split, summary, epochs_run, state.best_epoch.tolist(), ceilings,
-                       patience)
+                       patience, config.holdout, [s.seen_label_fraction for s in splits],
+                       state.restarts.tolist(), unknown)
     atomic_write_text(run_dir / "results.json", json.dumps(result.to_dict(), indent=2) + "\n")
     for m, (mean, se) in summary.items():
         log.write(f"test {m}: {mean:.3f} ± {se:.3f} % over {len(splits)} splits (epoch {epoch})")
+    log.write(f"test labels seen verbatim in training: {result.seen_label_percent:.1f} % "
+              f"({config.holdout}); restarts per split: {' '.join(map(str, result.restarts))}")
     return result
 
 

@@ -33,6 +33,15 @@ class EnsembleTrainer:
     def n_members(self) -> int:
         return self.model.n_members
 
+    @torch.no_grad()
+    def restart_member(self, e: int, seed: int) -> None:
+        """Re-initialise member ``e``'s parameters as a fresh model built with ``seed`` would
+        start, and clear its optimizer state; its input statistics (its split's) stay."""
+        fresh = dict(GroundingModel(self.model.config, [seed]).named_parameters())
+        for name, p in self.model.named_parameters():
+            p[e] = fresh[name][0]
+            self.optimizer.square[name][e] = 0.0
+
     def forward(self, members: list[int], batch: Batch) -> GroundingOutput:
         """Forward of the ``members`` (all, or a subset sliced out of the stacked parameters)."""
         steps = batch.targets.shape[-1]

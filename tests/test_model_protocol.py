@@ -102,7 +102,7 @@ def test_checkpoint_round_trip_reproduces_outputs(corpus, tmp_path):
 
 def small_config(corpus, **changes) -> TrainConfig:
     base = TrainConfig(corpus=str(corpus), splits=2, epochs=4, patience=50, checkpoint_every=1,
-                       model=ModelConfig(variant="mtrnn"))
+                       restarts=0, model=ModelConfig(variant="mtrnn"))
     return dataclasses.replace(base, **changes)
 
 
