@@ -137,7 +137,9 @@ def _run_draws(cells: list[tuple[TrainConfig, Path]], draws: int, progress: bool
 
 def _cell(row: str, column: str, result: _CellResult, metric: str) -> Cell:
     mean, se = result.summary[metric]
-    return Cell(row, column, mean, se, result.n, metric)
+    means = [run.summary[metric][0] for run in result.draws]
+    spread = max(means) - min(means) if len(means) > 1 else float("nan")
+    return Cell(row, column, mean, se, result.n, metric, spread)
 
 
 def _details(base: TrainConfig, names: list[str], configs: list[TrainConfig],

@@ -1,8 +1,11 @@
 """The paper's Tables 1 and 2 as Markdown and CSV: test accuracy (%) as mean ± standard error.
 
-A cell holds the test accuracy of one protocol (mean over the splits ± standard error):
-phoneme accuracy for the phonetic representation, word accuracy for word embeddings.
-Cells that were not run read ``–``.
+A cell holds the test accuracy of one protocol (mean over the splits ± standard error, or
+over the draws where each cell was trained several times): phoneme accuracy for the
+phonetic representation, word accuracy for word embeddings. Cells that were not run read
+``–``. With draws, a cell whose mean differs from the table's best by no more than the
+spread between draws (the range of the draws' means, the larger of the two cells') is
+marked ``≈``: the draws do not tell it from the best.
 """
 from __future__ import annotations
 
@@ -12,6 +15,9 @@ import math
 from dataclasses import dataclass
 
 MISSING = "–"
+TIE = " ≈"
+TIE_NOTE = ("≈: within the spread between draws of the best cell (the range of the draws' means): "
+            "the draws do not tell the two apart.")
 
 
 def format_mean_se(mean: float, se: float, digits: int = 3) -> str:
@@ -32,6 +38,19 @@ class Cell:
     se: float
     n: int
     metric: str
+    spread: float = float("nan")  # range of the draws' means; NaN for a single draw
+
+
+def within_spread(cells: dict) -> set:
+    """Keys of the cells (other than the best) whose mean differs from the best cell's by no
+    more than the larger of the two cells' spreads between draws (none without draws)."""
+    ran = {k: c for k, c in cells.items() if c is not None and not math.isnan(c.mean)}
+    if not ran:
+        return set()
+    best_key = max(ran, key=lambda k: ran[k].mean)
+    best = ran[best_key]
+    return {k for k, c in ran.items() if k != best_key
+            and best.mean - c.mean <= max(best.spread, c.spread)}
 
 
 MODEL_ROWS: dict[str, str] = {"ctrnn": "Baseline CTRNNs", "mtrnn": "Optimized MTRNNs",
@@ -50,9 +69,9 @@ def combo_name(modalities: str) -> str:
     return " + ".join(modalities.split(","))
 
 
-def _value(cells: dict, key) -> str:
+def _value(cells: dict, key, ties: frozenset = frozenset()) -> str:
     cell = cells.get(key)
-    return MISSING if cell is None else format_mean_se(cell.mean, cell.se)
+    return MISSING if cell is None else format_mean_se(cell.mean, cell.se) + (TIE if key in ties else "")
 
 
 def table1_markdown(corpus: str, cells: dict[tuple[str, str, str], Cell]) -> str:
@@ -67,15 +86,19 @@ def table1_markdown(corpus: str, cells: dict[tuple[str, str, str], Cell]) -> str
              "| Model characteristic | " + " | | ".join(datas) + " | |",
              "|---|---|---|---|---|",
              "| | " + " | ".join(REPRESENTATION_NAMES[r] for _ in datas for r in reps) + " |"]
+    ties = frozenset(within_spread(cells))
     for variant, label in MODEL_ROWS.items():
-        values = [_value(cells, (variant, d, r)) for d in datas for r in reps]
+        values = [_value(cells, (variant, d, r), ties) for d in datas for r in reps]
         lines.append(f"| {label} | " + " | ".join(values) + " |")
+    if ties:
+        lines += ["", TIE_NOTE]
     return "\n".join(lines) + "\n"
 
 
 def table2_markdown(corpus: str, cells: dict[tuple[str, str], Cell]) -> str:
     """Table 2: the AMTRNN on restricted sensory input; ``cells`` keyed (data label, combo)."""
     datas = [data_name(corpus, False), data_name(corpus, True)]
+    ties = frozenset(within_spread(cells))
     lines = ["TABLE 2 | Test accuracy (%) for training on restricted sensory input.", ""]
     for k, block in enumerate(TABLE2_BLOCKS):
         header = ["Sensory input"] + [combo_name(c) for c in block]
@@ -86,9 +109,11 @@ def table2_markdown(corpus: str, cells: dict[tuple[str, str], Cell]) -> str:
         else:
             lines.append("| " + " | ".join(f"**{h}**" if h else "" for h in header) + " |")
         for d in datas:
-            values = [_value(cells, (d, c)) for c in block]
+            values = [_value(cells, (d, c), ties) for c in block]
             values += [""] * (len(TABLE2_BLOCKS[0]) - len(block))
             lines.append(f"| {d} | " + " | ".join(values) + " |")
+    if ties:
+        lines += ["", TIE_NOTE]
     return "\n".join(lines) + "\n"
 
 

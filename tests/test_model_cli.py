@@ -76,6 +76,21 @@ def test_teacher_table_prints_both_data_sets_ceilings(corpus, tmp_path, capsys):
     assert "| teacher_phonetic_amtrnn |" in text
     original, teacher = [line for line in text.splitlines() if "label ceilings" in line]
     assert teacher.startswith("teacher data: label ceilings") and original.startswith("label ceilings")
+    assert "hold-out protocol sample: test labels seen verbatim in training" in text
+
+
+def test_table_over_draws_under_a_holdout(corpus, tmp_path):
+    out = tmp_path / "t1"
+    assert main(["table1", "--corpus", str(corpus), "--splits", "1", "--epochs", "1", "--draws", "2",
+                 "--holdout", "object", "--out", str(out), "--no-progress"]) == 0
+    text = (out / "table1.md").read_text()
+    assert "hold-out protocol object: test labels seen verbatim in training 0.0 %" in text
+    assert "each cell over 2 draws" in text
+    for variant in ("ctrnn", "mtrnn", "amtrnn"):
+        for d in range(2):
+            assert (out / f"original_phonetic_{variant}" / f"draw_{d:02d}" / "results.json").is_file()
+    rows = (out / "table1.csv").read_text().splitlines()[1:]
+    assert len(rows) == 3 and all(row.split(",")[5] == "2" for row in rows)  # n = draws
 
 
 def test_table_command_writes_markdown_and_csv(corpus, tmp_path, capsys):

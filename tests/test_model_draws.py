@@ -54,3 +54,17 @@ def test_aggregate_gives_both_spreads_on_hand_made_results(tmp_path):
     assert "lowest split 60.0" in lines[0]
     with pytest.raises(ModelError, match="no draws"):
         aggregate([])
+
+
+def test_cells_within_the_spread_between_draws_are_marked():
+    from model.tables import TIE_NOTE, Cell, table2_markdown, within_spread
+
+    data = "c data"
+    cells = {(data, "au,sm,vi"): Cell("r", "a", 82.0, 1.0, 3, "symbol_accuracy", 6.0),
+             (data, "sm,vi"): Cell("r", "b", 78.0, 1.0, 3, "symbol_accuracy", 3.0),  # within 6
+             (data, "vi"): Cell("r", "c", 70.0, 1.0, 3, "symbol_accuracy", 5.0)}  # 12 > 6
+    assert within_spread(cells) == {(data, "sm,vi")}
+    text = table2_markdown("c", cells)
+    assert "78.000 ± 1.000 ≈" in text and "70.000 ± 1.000 |" in text and TIE_NOTE in text
+    single = {k: Cell("r", "x", c.mean, c.se, 10, c.metric) for k, c in cells.items()}
+    assert within_spread(single) == set() and "≈" not in table2_markdown("c", single)
