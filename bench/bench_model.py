@@ -12,8 +12,8 @@ Prints, all measured in this run on this machine:
 - the plain loop with a torch.compile'd cell (compile time and per-batch time, or why not);
 - ensemble (10 members as one batched recurrence) versus sequential throughput;
 - the 10-member batch with the Python loop (impl fused), the compiled loop with ATen's batched
-  products (session 7), the compiled loop with its own AVX-512 kernels over the rows still
-  running (the default), and ``--precision bf16`` with ATen's bfloat16 products (session 7)
+  products, the compiled loop with its own AVX-512 kernels over the rows still
+  running (the default), and ``--precision bf16`` with ATen's bfloat16 products
   and with AMX tile products over the running rows, timed in turn in the same run; sequence
   lengths as in the default corpus (68-100 % of T);
 - the 10-split epoch and the projected wall time of the Table 1 protocol (3 models x 10
@@ -240,10 +240,10 @@ def main() -> None:
     compiled = fused_recurrence.native.load() if fused_recurrence.native_available() else None
     has_tiled, has_amx = bool(compiled and compiled.has_tiled()), bool(compiled and compiled.has_amx())
     print(f"ensemble of {E} members, 1 thread, interleaved, lengths {int(le.min())}-{T}: Python loop "
-          f"(impl fused, session 6) {old:.3f} s; compiled with ATen's products (session 7) {aten:.3f} s "
+          f"(impl fused) {old:.3f} s; compiled with ATen's products {aten:.3f} s "
           f"-> {old / aten:.2f}x; compiled, tiled AVX-512 kernels over the running rows (default"
           f"{'' if has_tiled else '; not compiled on this CPU'}) {new:.3f} s -> {old / new:.2f}x")
-    print(f"  --precision bf16: ATen's bfloat16 products over all rows (session 7) {aten_bf16:.3f} s -> "
+    print(f"  --precision bf16: ATen's bfloat16 products over all rows {aten_bf16:.3f} s -> "
           f"{old / aten_bf16:.2f}x; AMX tile products over the running rows"
           f"{'' if has_amx else ' (no AMX here: ATen again)'} {low:.3f} s -> {old / low:.2f}x (target >= 2x)")
     best, best_threads = ens1, 1

@@ -43,7 +43,7 @@ PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 PRECISION_CHOICES: tuple[str, ...] = ("auto",) + PRECISIONS
 NATIVE_CHUNK = 16  # steps per weight-gradient product in the compiled backward (1: every step)
 # float32 in the compiled loops: register-tiled AVX-512 products over the rows still running, the
-# step's element-wise work in their epilogue (False: ATen's batched products, as in session 7)
+# step's element-wise work in their epilogue (False: ATen's batched products)
 NATIVE_TILED = True
 _CHUNK = 64  # steps of 1 - y^2 computed at a time in the backward (stays in cache)
 
