@@ -165,8 +165,10 @@ def test_an_interrupted_run_stops_with_its_workers(tmp_path, whole_group):
 def test_ctrl_c_mid_corpus_then_the_same_command_finishes_it(tmp_path, tiny_corpus):
     """Ctrl-C once the first sample is complete; meanwhile a second run on the same corpus is
     refused; the same command again gives the corpus of an uninterrupted run (``tiny_corpus``,
-    the same arguments); about 2 minutes on 2 cores besides ``tiny_corpus``."""
-    from test_collect_run import assert_same_corpus
+    the same arguments), compared as the corpus-identity test compares (every file, packed sets
+    by content, build fingerprints and wall times left out); about 2 minutes on 2 cores besides
+    ``tiny_corpus``."""
+    from test_corpus_identity import corpus_digests
 
     corpus, log = tmp_path / "corpus", tmp_path / "run"
     command = _cli("collect", "run", "--out", str(corpus), *COLLECT_ARGS)
@@ -191,7 +193,9 @@ def test_ctrl_c_mid_corpus_then_the_same_command_finishes_it(tmp_path, tiny_corp
     assert again.returncode == 0, again.stderr
     assert "Traceback" not in again.stderr
     assert "1 already present, 1 recorded now, 0 failed" in again.stdout, again.stdout
-    assert_same_corpus(tiny_corpus, corpus)
+    want, got = corpus_digests(tiny_corpus), corpus_digests(corpus)
+    assert sorted(got) == sorted(want)
+    assert [rel for rel in want if got[rel] != want[rel]] == []
 
 
 # ---------------------------------------------------------------------------------------
