@@ -122,6 +122,17 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "table1":
             table.add_argument("--glove", default=None, help="GloVe file: adds the word columns")
 
+    general = sub.add_parser("generalisation", help="the AMTRNN on au+sm+vi, vi and au+sm under each "
+                             "hold-out protocol, over draws")
+    _protocol_options(general)
+    general.set_defaults(draws=2)
+    general.add_argument("--holdouts", default=",".join(HOLDOUTS),
+                         help="comma separated hold-out protocols (default %(default)s)")
+    general.add_argument("--out", default=None, help="output directory (default runs/generalisation)")
+    general.add_argument("--jobs", type=int, default=1, help="runs trained at once, >= 1 (default %(default)s)")
+    general.add_argument("--engine", choices=ENGINES, default="local", help="as for the tables")
+    general.add_argument("--ray-address", default=None, help="a running Ray cluster (auto or HOST:PORT)")
+
     probe = sub.add_parser("probe", help="linear probes: what each packed stream carries")
     probe.add_argument("--corpus", required=True, help="corpus directory holding packed/*.npz")
     probe.add_argument("--out", default=None, help="folder for probe.md and probe.csv "
@@ -288,7 +299,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"split {k}: held out but never seen in training: {', '.join(missing)}")
         print(f"run directory: {out}")
         return 0
-    from model.experiments import run_table1, run_table2
+    from model.experiments import run_generalisation, run_table1, run_table2
 
     base = _table_config(args)
     if args.jobs < 1:
@@ -298,7 +309,17 @@ def run(args: argparse.Namespace) -> int:
         raise ModelError(problem)
     out = Path(args.out) if args.out else Path("runs") / args.command
     engine = {"engine": args.engine, "ray_address": args.ray_address}
-    if args.command == "table1":
+    if args.command == "generalisation":
+        holdouts = tuple(h.strip() for h in args.holdouts.split(",") if h.strip())
+        for h in holdouts:
+            if h not in HOLDOUTS:
+                raise ModelError(f"unknown hold-out protocol {h!r} in --holdouts; allowed: {', '.join(HOLDOUTS)}")
+        if not holdouts:
+            raise ModelError(f"--holdouts names none; allowed: {', '.join(HOLDOUTS)}")
+        _check_corpus(base, ("au", "sm", "vi"), False)
+        path = run_generalisation(base, out, progress=not args.no_progress, jobs=args.jobs,
+                                  threads=args.threads, draws=args.draws, holdouts=holdouts, **engine)
+    elif args.command == "table1":
         _check_corpus(base, base.model.modalities, args.teacher)
         path = run_table1(base, out, teacher=args.teacher, progress=not args.no_progress,
                           jobs=args.jobs, threads=args.threads, draws=args.draws, **engine)

@@ -29,7 +29,19 @@ from model.ctrnn import VARIANTS
 from model.draws import aggregate, draw_config, draw_dir
 from model.errors import ModelError
 from model.protocol import RunResult, train_run
-from model.tables import TABLE2_BLOCKS, Cell, cells_csv, data_name, details_markdown, table1_markdown, table2_markdown
+from model.splits import HOLDOUTS
+from model.tables import (
+    DETAIL_METRICS,
+    TABLE2_BLOCKS,
+    Cell,
+    cells_csv,
+    combo_name,
+    data_name,
+    details_markdown,
+    format_mean_se,
+    table1_markdown,
+    table2_markdown,
+)
 
 
 def _run(config: TrainConfig, run_dir: Path, progress: bool) -> RunResult:
@@ -215,3 +227,51 @@ def run_table2(base: TrainConfig, out: str | Path, teacher: bool = False,
     atomic_write_text(out / "table2.md", table2_markdown(corpus, cells) + details)
     atomic_write_text(out / "table2.csv", cells_csv(list(cells.values())))
     return out / "table2.md"
+
+
+GENERALISATION_INPUTS: tuple[str, ...] = ("au,sm,vi", "vi", "au,sm")
+
+
+def run_generalisation(base: TrainConfig, out: str | Path, progress: bool = True, jobs: int = 1,
+                       threads: int | None = None, engine: str = "local",
+                       ray_address: str | None = None, draws: int = 2,
+                       holdouts: tuple[str, ...] = HOLDOUTS,
+                       inputs: tuple[str, ...] = GENERALISATION_INPUTS) -> Path:
+    """The phonetic AMTRNN on each input set under each hold-out protocol, ``draws`` times;
+    write ``generalisation.md`` and ``generalisation.csv`` in ``out``."""
+    out = Path(out)
+    plan = []
+    for holdout in holdouts:
+        for combo in inputs:
+            model = replace(base.model, variant="amtrnn", representation="phonetic", loss="ce",
+                            modalities=tuple(combo.split(",")))
+            config = replace(base, teacher=False, holdout=holdout, model=model)
+            plan.append(((holdout, combo), config, out / f"{holdout}_{combo.replace(',', '+')}"))
+    results = _run_draws([(c, d) for _, c, d in plan], draws, progress, jobs, threads,
+                         engine, ray_address)
+    rows = {key: result for (key, _, _), result in zip(plan, results)}
+    ceilings = results[0].ceilings or label_ceilings(load_packed(base.corpus))
+    text = generalisation_markdown(Path(base.corpus).name, rows, ceilings)
+    atomic_write_text(out / "generalisation.md", text)
+    cells = [_cell(f"{h} / {combo}", m, r, m) for (h, combo), r in rows.items() for m in DETAIL_METRICS]
+    atomic_write_text(out / "generalisation.csv", cells_csv(cells))
+    return out / "generalisation.md"
+
+
+def generalisation_markdown(corpus: str, rows: dict[tuple[str, str], _CellResult],
+                            ceilings: dict[str, float]) -> str:
+    """One row per (hold-out protocol, inputs): every metric over the draws, the seen-label
+    fraction and the lowest split; the label ceilings below."""
+    n = max(len(r.draws) for r in rows.values())
+    lines = [f"Generalisation on {corpus}: the AMTRNN under each hold-out protocol, test "
+             f"metrics (%) over {n} draw{'s' if n > 1 else ''} (mean ± SE of the draws' means"
+             + ("" if n > 1 else "; one draw: ± is over its splits") + ").", "",
+             "| hold-out | inputs | " + " | ".join(DETAIL_METRICS.values())
+             + " | seen labels | lowest split |", "|---|---|" + "---|" * (len(DETAIL_METRICS) + 2)]
+    for (holdout, combo), result in rows.items():
+        values = [format_mean_se(*result.summary[m]) for m in DETAIL_METRICS]
+        seen = sum(run.seen_label_percent for run in result.draws) / len(result.draws)
+        lowest = min(100.0 * s["symbol_accuracy"] for run in result.draws for s in run.per_split)
+        lines.append(f"| {holdout} | {combo_name(combo)} | " + " | ".join(values)
+                     + f" | {seen:.1f} | {lowest:.1f} |")
+    return "\n".join(lines + ["", ceilings_line(ceilings)]) + "\n"

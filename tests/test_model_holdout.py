@@ -191,3 +191,19 @@ def test_cli_trains_draws_under_a_holdout_and_records_it(corpus, tmp_path, capsy
     assert "already holds draws" in capsys.readouterr().err
     assert main(argv + ["--resume"]) == 0  # finished draws are read back, not trained again
     assert main(["train", "--corpus", str(corpus), "--holdout", "scene"]) == 2
+
+
+def test_generalisation_table_rows_per_protocol_and_inputs(corpus, tmp_path, capsys):
+    from model.cli import main
+
+    out = tmp_path / "g"
+    assert main(["generalisation", "--corpus", str(corpus), "--splits", "1", "--epochs", "1",
+                 "--holdouts", "sample,object", "--out", str(out), "--no-progress"]) == 0
+    text = (out / "generalisation.md").read_text()
+    assert "over 2 draws" in text and "label ceilings" in text
+    rows = [line for line in text.splitlines() if line.startswith("| sample |") or line.startswith("| object |")]
+    assert [r.split(" | ")[1] for r in rows] == ["au + sm + vi", "vi", "au + sm"] * 2
+    assert all(r.split(" | ")[-2] == "0.0" for r in rows if r.startswith("| object |"))  # no label seen
+    assert (out / "object_au+sm" / "draw_01" / "results.json").is_file()
+    assert main(["generalisation", "--corpus", str(corpus), "--holdouts", "pair,scene"]) == 2
+    assert "unknown hold-out protocol 'scene' in --holdouts" in capsys.readouterr().err
