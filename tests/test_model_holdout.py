@@ -207,3 +207,12 @@ def test_generalisation_table_rows_per_protocol_and_inputs(corpus, tmp_path, cap
     assert (out / "object_au+sm" / "draw_01" / "results.json").is_file()
     assert main(["generalisation", "--corpus", str(corpus), "--holdouts", "pair,scene"]) == 2
     assert "unknown hold-out protocol 'scene' in --holdouts" in capsys.readouterr().err
+
+
+def test_a_run_with_restarts_resumes_to_the_same_result(corpus, tmp_path):
+    straight = train_run(stall_config(corpus), tmp_path / "straight", progress=False)
+    assert sum(straight.restarts) > 0
+    train_run(stall_config(corpus, epochs=7), tmp_path / "resumed", progress=False)
+    resumed = train_run(stall_config(corpus), tmp_path / "resumed", resume=True, progress=False)
+    assert resumed.restarts == straight.restarts and resumed.per_split == straight.per_split
+    assert resumed.best_epochs == straight.best_epochs
