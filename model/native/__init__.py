@@ -1,5 +1,6 @@
-"""The fused recurrence compiled: ``model/native/recurrence.cpp`` (and the encoder input block,
-``inputs.cpp``) as a torch C++ extension.
+"""The fused recurrence compiled: ``model/native/recurrence.cpp`` with its AVX-512 and AMX tiers
+(``tiles_avx512.h``, ``tiles_amx.h``; see README.md beside this file) and the encoder input
+block, ``inputs.cpp``, as a torch C++ extension.
 
 Built on first use with the machine's C++ compiler (torch.utils.cpp_extension, ninja) into
 ``$NICO_EXTENSIONS_DIR`` (default ``~/.cache/nico_emil_sim/extensions``), in a folder named
@@ -18,6 +19,7 @@ import warnings
 from pathlib import Path
 
 _SOURCES = (Path(__file__).with_name("recurrence.cpp"), Path(__file__).with_name("inputs.cpp"))
+_HEADERS = (Path(__file__).with_name("tiles_avx512.h"), Path(__file__).with_name("tiles_amx.h"))
 _state: dict = {}
 
 
@@ -36,7 +38,7 @@ def _build_dir() -> Path:
 
     root = Path(os.environ.get("NICO_EXTENSIONS_DIR",
                                Path.home() / ".cache" / "nico_emil_sim" / "extensions"))
-    source = hashlib.sha1(b"".join(p.read_bytes() for p in _SOURCES)).hexdigest()
+    source = hashlib.sha1(b"".join(p.read_bytes() for p in (*_SOURCES, *_HEADERS))).hexdigest()
     key = f"{torch.__version__} {sys.version} {_cpu_flags()} {source}"
     return root / f"recurrence-{hashlib.sha1(key.encode()).hexdigest()[:12]}"
 
