@@ -22,10 +22,6 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return _atomic(Path(path), lambda handle: handle.write(text.encode()))
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    return _atomic(Path(path), lambda handle: handle.write(data))
-
-
 def save_state(path: str | Path, state: dict) -> Path:
     """``torch.save`` a dict of tensors and plain values atomically."""
     return _atomic(Path(path), lambda handle: torch.save(state, handle))

@@ -113,18 +113,3 @@ class CTRNNStack(nn.Module):
         c = 1.0 / self.taus()
         V = (self.masked_weights() * c[:, :, None]).transpose(1, 2)
         return 1.0 - c, c, V
-
-
-def elman_reference(x: torch.Tensor, W: torch.Tensor, b: torch.Tensor, tau: torch.Tensor,
-                    z0: torch.Tensor) -> torch.Tensor:
-    """The update written out literally, one step at a time (for tests and as the plain path).
-
-    ``x`` [B, T, H] (input already placed on the IO units), ``W`` [H, H], ``b`` and ``tau``
-    [H], ``z0`` [B, H]; returns the internal states ``z`` [B, T, H].
-    """
-    z, states = z0, []
-    for t in range(x.shape[1]):
-        y = torch.tanh(z)
-        z = (1.0 - 1.0 / tau) * z + (1.0 / tau) * (x[:, t] + y @ W.T + b)
-        states.append(z)
-    return torch.stack(states, dim=1)

@@ -235,12 +235,3 @@ class GroundingModel(nn.Module):
     def member_state(self, e: int) -> dict[str, torch.Tensor]:
         """The state dict of member ``e`` alone (leading axis of size 1), detached copies."""
         return {k: v[e:e + 1].detach().clone() for k, v in self.state_dict().items()}
-
-    @classmethod
-    def from_member_states(cls, config: ModelConfig, seeds: list[int],
-                           states: list[dict[str, torch.Tensor]]) -> GroundingModel:
-        """Stack single-member state dicts back into one (ensemble) model."""
-        model = cls(config, seeds)
-        stacked = {k: torch.cat([s[k] for s in states]) for k in states[0]}
-        model.load_state_dict(stacked)
-        return model

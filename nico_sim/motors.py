@@ -35,10 +35,6 @@ class MotorSpec:
         """Joint angle (rad) -> motor reading (degrees, motor convention)."""
         return self.sign * self.scale * math.degrees(joint_rad) + self.offset_deg
 
-    def from_motor_deg(self, motor_deg: float) -> float:
-        """Motor degrees -> joint angle (rad)."""
-        return math.radians((motor_deg - self.offset_deg) / (self.sign * self.scale))
-
     @property
     def is_finger(self) -> bool:
         return len(self.joints) > 1

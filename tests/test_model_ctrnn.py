@@ -5,7 +5,7 @@ import pytest
 import torch
 
 import model.fused as fused
-from model.ctrnn import CTRNNStack, adjacent_mask, elman_reference, timescales
+from model.ctrnn import CTRNNStack, adjacent_mask, timescales
 from model.fused import recurrence
 
 SIZES = (3, 5, 4)
@@ -41,6 +41,21 @@ def test_all_tau_one_is_an_elman_step():
         expected.append(z)
     got = run_stack(net, x, z0)
     assert torch.allclose(got, torch.stack(expected, 1), atol=1e-6)
+
+
+def elman_reference(x: torch.Tensor, W: torch.Tensor, b: torch.Tensor, tau: torch.Tensor,
+                    z0: torch.Tensor) -> torch.Tensor:
+    """The update written out literally, one step at a time (the paper's equation).
+
+    ``x`` [B, T, H] (input already placed on the IO units), ``W`` [H, H], ``b`` and ``tau``
+    [H], ``z0`` [B, H]; returns the internal states ``z`` [B, T, H].
+    """
+    z, states = z0, []
+    for t in range(x.shape[1]):
+        y = torch.tanh(z)
+        z = (1.0 - 1.0 / tau) * z + (1.0 / tau) * (x[:, t] + y @ W.T + b)
+        states.append(z)
+    return torch.stack(states, dim=1)
 
 
 def test_literal_update_matches_the_fused_recurrence():

@@ -65,10 +65,6 @@ class Part:
     color: tuple[float, float, float, float] | None = None  # None: the object's colour
 
 
-def _quat_y(angle: float) -> tuple[float, float, float, float]:
-    return (0.0, math.sin(angle / 2), 0.0, math.cos(angle / 2))
-
-
 def _quat_zy(yaw: float, pitch: float) -> tuple[float, float, float, float]:
     """Rotation turning local z onto the horizontal direction at `yaw` (pitch pi/2 about y first)."""
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
