@@ -129,7 +129,7 @@ def main() -> None:
     try:
         plan = make_plan(tmp / "corpus", objects=",".join(sorted({o for o, _ in CASES})), resolution=args.resolution,
                          vgg_weights="random", vgg_size=args.vgg_size, workers=1)
-        settings = plan.settings_record()
+        settings = plan.sample_settings()
         jobs = {(j.object_name, j.action): j for j in plan.jobs() if j.trial == 1}
         cam = CameraSettings(width=plan.width, height=plan.height, renderer=plan.renderer)
         t = time.perf_counter()

@@ -18,7 +18,7 @@ from contextlib import contextmanager
 
 import pybullet as p
 
-from nico_sim import world as world_module
+from nico_sim.rates import STEPS_PER_FRAME
 from nico_sim.render import cameras as cam
 from nico_sim.render import renderers
 from nico_sim.render.backdrop import TableBackdrop
@@ -97,7 +97,7 @@ def main() -> None:
         without = _ms(lambda: plain.render("left"), args.frames)
         print(f"shadow at the default size: left eye {with_shadow:.2f} ms with, {without:.2f} ms without "
               f"({with_shadow / without:.2f}x)")
-        n_steps = cam.CameraSettings().steps_per_frame(world_module.TIME_STEP)
+        n_steps = STEPS_PER_FRAME
         t = _ms(lambda: w.step(n_steps), 20)
         print(f"for scale: the {n_steps} physics steps between two frames take {t:.2f} ms")
         default = totals[(cam.DEFAULT_WIDTH, cam.DEFAULT_HEIGHT)]

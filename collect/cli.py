@@ -14,13 +14,34 @@ before any work starts; 130 interrupted (run, features: run the same command aga
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
 import warnings
 from pathlib import Path
 
+from collect.corpus.info import corpus_info, format_info
+from collect.corpus.verify import verify_corpus
 from collect.errors import EmilFormatError
-from collect.plan.corpus_plan import DEFAULT_RESOLUTION_TEXT, PACKED_SM_KEYS, CorpusPlan
-from collect.ray_engine import ENGINES, RayUnavailable
+from collect.export.hugging_face import ExportError, check_export, export_hf
+from collect.export.rerun_view import record_sample
+from collect.extras import MissingExtra
+from collect.language import ACTIONS
+from collect.plan.corpus_plan import (
+    DEFAULT_RESOLUTION_TEXT,
+    PACKED_SM_KEYS,
+    CorpusPlan,
+    PlanError,
+    check_corpus_dir,
+    make_plan,
+    read_settings,
+)
+from collect.plan.runner import run_corpus
+from collect.ray_engine import ENGINES, RayUnavailable, engine_error
+from collect.sample import reader
+from collect.vision.vgg_features import PRECISIONS, imagenet_cache_path
+from collect.vision.views import VIEWS
+from nico_sim.render.renderers import RENDERERS
 
 PRESETS = {
     # a few samples at low resolution for CI and smoke tests (about 1-2 minutes on 2 cores)
@@ -40,8 +61,6 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from collect.plan.corpus_plan import PlanError, make_plan
-
     preset = PRESETS.get(args.preset, {}) if args.preset else {}
     pick = lambda name, default: getattr(args, name) if getattr(args, name) is not None else \
         preset.get(name, default)
@@ -61,8 +80,6 @@ def _run(args: argparse.Namespace) -> int:
 
 def _features(args: argparse.Namespace) -> int:
     """Re-derive the visual features of a recorded corpus with the settings given."""
-    from collect.plan.corpus_plan import PlanError, check_corpus_dir, make_plan, read_settings
-
     out = Path(args.corpus)
     try:
         check_corpus_dir(out)
@@ -82,18 +99,11 @@ def _features(args: argparse.Namespace) -> int:
 
 
 def _execute(plan, args: argparse.Namespace) -> int:
-    from collect.plan.corpus_plan import PlanError
-    from collect.plan.runner import run_corpus
-
     if plan.features and args.vgg_weights == "auto" and plan.vgg_weights == "random":
-        from collect.vision.vgg_features import imagenet_cache_path
-
         print("warning: ImageNet VGG16 weights are not cached; visual features use random VGG16 weights "
               f"(seed 0), recorded in the manifest; for the real ones run with --vgg-weights imagenet where "
               f"the network allows (it downloads them), or put torchvision's file at {imagenet_cache_path()}",
               file=sys.stderr)
-    from collect.ray_engine import engine_error
-
     engine, address = getattr(args, "engine", "local"), getattr(args, "ray_address", None)
     problem = engine_error(engine, address)
     if problem:
@@ -122,9 +132,6 @@ def _execute(plan, args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from collect.corpus.verify import verify_corpus
-    from collect.plan.corpus_plan import PlanError
-
     try:
         failures, n = verify_corpus(args.corpus, decode_videos=not args.fast)
     except PlanError as exc:
@@ -141,10 +148,6 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    import json
-
-    from collect.corpus.info import corpus_info, format_info
-    from collect.plan.corpus_plan import PlanError
 
     try:
         info = corpus_info(args.corpus)
@@ -155,9 +158,6 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _vision_options(p: argparse.ArgumentParser, size_default: int | None) -> None:
-    from collect.vision.vgg_features import PRECISIONS
-    from collect.vision.views import VIEWS
-
     p.add_argument("--vgg-weights", default=CorpusPlan.vgg_weights,
                    help="auto (imagenet if cached, else random with a warning; never downloads), imagenet "
                         "(downloaded into the torch hub cache if missing), random, or a state-dict file "
@@ -172,11 +172,6 @@ def _vision_options(p: argparse.ArgumentParser, size_default: int | None) -> Non
 
 
 def _view(args: argparse.Namespace) -> int:
-    import os
-
-    from collect.export.rerun_view import record_sample
-    from collect.extras import MissingExtra
-    from collect.sample import reader
 
     sample = Path(args.sample)
     if not sample.is_dir():
@@ -202,9 +197,6 @@ def _view(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from collect.export.hugging_face import ExportError, check_export, export_hf
-    from collect.extras import MissingExtra
-
     try:
         check_export(args.corpus, args.out, args.format)
         summary = export_hf(args.corpus, args.out, progress=None if args.quiet else
@@ -220,9 +212,6 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from collect.language import ACTIONS
-    from nico_sim.render.renderers import RENDERERS
-
     parser = _Parser(prog="python -m collect", description=__doc__,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)

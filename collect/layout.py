@@ -27,8 +27,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from collect.sample.sim_clock import parse_isotime
+from nico_sim.render.eyes import EYES
 
-CAMERAS: tuple[str, ...] = ("left", "right")
 VIDEO_VIEWS: tuple[str, ...] = ("full", "table")
 
 DB_FILE = "multimodal_experiment.db"
@@ -52,8 +52,8 @@ FC6_DIR = "fc6"
 
 
 def _check_camera(camera: str) -> None:
-    if camera not in CAMERAS:
-        raise ValueError(f"unknown camera {camera!r}: allowed are {', '.join(CAMERAS)}")
+    if camera not in EYES:
+        raise ValueError(f"unknown camera {camera!r}: allowed are {', '.join(EYES)}")
 
 
 def synced_csv_name(camera: str, norm: bool = False) -> str:

@@ -2,13 +2,15 @@
 fingerprint of the sources (the manifests carry both; `info` shows a mix)."""
 from __future__ import annotations
 
+import hashlib
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+
+import nico_sim
 
 
 def software_version() -> str:
     """The installed nico-emil-sim version."""
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("nico-emil-sim")
     except PackageNotFoundError:
@@ -22,10 +24,6 @@ def code_fingerprint() -> str:
     """sha256 (16 hex) of the simulation's and collector's sources and the robot assets:
     samples recorded by different code carry different fingerprints (`info` shows a mix)."""
     if not _FINGERPRINT:
-        import hashlib
-
-        import nico_sim
-
         h = hashlib.sha256()
         roots = [Path(nico_sim.__file__).parent, Path(__file__).parent, Path(nico_sim.__file__).parent.parent / "assets"]
         for root in roots:

@@ -37,7 +37,7 @@ class TaskLost(RuntimeError):
 
 def _ray():
     try:
-        import ray
+        import ray  # the ray extra: RayUnavailable without it
     except ImportError:
         raise RayUnavailable(RAY_MISSING) from None
     return ray
@@ -133,7 +133,7 @@ def _probe_write(folder: str, name: str) -> str:
 def check_shared_folder(ray, folder: Path) -> None:
     """Every alive node must be able to write ``folder`` and the driver must see what it wrote
     (the corpus lives on storage every node sees); raises RayUnavailable naming the node."""
-    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy  # the ray extra
 
     probe = ray.remote(num_cpus=0, max_retries=0)(_probe_write)
     folder.mkdir(parents=True, exist_ok=True)

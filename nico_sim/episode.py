@@ -25,12 +25,10 @@ from .motors import EMIL_MOTORS, MOTORS, MX64
 from .objects import spawn
 from .objects.builder import BuiltObject
 from .objects.spawn import SETTLE_STEPS, Placement, draw_placement
+from .rates import FPS, STEPS_PER_FRAME, TIME_STEP
 from .robot import POSITION_GAIN, VELOCITY_GAIN, TendonShafts
 from .touch import TouchSensor
-from .world import TIME_STEP
 
-FRAME_RATE = 30
-STEPS_PER_FRAME = round(1.0 / (FRAME_RATE * TIME_STEP))  # 8
 WRIST_TORQUE_LIMIT = 1.2  # N m the wrist servos are set to while streaming the arm's goals
 # N m the shoulder and elbow MX-64s are limited to (Dynamixel's torque-limit register, 22 % of
 # stall): enough to lift the heaviest toy, and a blocked arm yields instead of pushing through,
@@ -136,7 +134,7 @@ def run_episode(
     currents = CurrentModel(current_seed)
     touch = TouchSensor(world, touch_seed)
     arm_idx = [robot.joint_index[j] for j in ARM_JOINTS]
-    n_frames = math.ceil(traj.duration * FRAME_RATE) + 1
+    n_frames = math.ceil(traj.duration * FPS) + 1
     n_steps = (n_frames - 1) * STEPS_PER_FRAME + 1
     specs = [MOTORS[m] for m in EMIL_MOTORS]
     pos_deg = np.empty((n_frames, 10))
@@ -197,7 +195,7 @@ def run_episode(
     outcome = judge(action, obj_pos, phase, [s.phase for s in traj.segments], float(world.marked_spot[2]),
                     max(s.ik_error for s in traj.segments))
     return EpisodeRecord(
-        object_name, action, seed, draw_placement(placement_seed), np.arange(n_frames) / FRAME_RATE, pos_deg, cur,
+        object_name, action, seed, draw_placement(placement_seed), np.arange(n_frames) / FPS, pos_deg, cur,
         t_touch, n_touch, f_touch, obj_pos, phase, [s.phase for s in traj.segments], outcome, traj,
     )
 

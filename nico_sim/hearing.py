@@ -14,7 +14,7 @@ from . import urdf_builder as ub
 from .audio import MATERIALS, AudioStep, AudioSynthesizer, Contact, get_material
 from .motors import EMIL_MOTORS, MOTORS, MX64
 from .objects.builder import BuiltObject
-from .world import TIME_STEP
+from .rates import TIME_STEP
 
 TABLE_MATERIAL = MATERIALS["wood"]
 HAND_MATERIAL = MATERIALS["plastic_hollow"].scaled(0.06)

@@ -19,9 +19,9 @@ from .episode import EpisodeRecord, run_episode
 from .hearing import Ears
 from .objects.builder import BuiltObject
 from .render.backdrop import TableBackdrop
-from .render.camera_geometry import EYES
 from .render.cameras import CameraSettings, EyeCameras, TeacherCamera, backdrop_allowed
 from .render.clip import Clip
+from .render.eyes import EYES
 from .render.ground_truth import Box
 from .world import World
 

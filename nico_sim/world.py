@@ -11,9 +11,10 @@ import numpy as np
 
 from . import urdf_builder as ub
 from ._pybullet import BulletClient, c_output_silenced, p
+from .rates import TIME_STEP
+from .render.renderers import prepare_renderer
 from .robot import Robot
 
-TIME_STEP = 1.0 / 240.0
 SOLVER_ITERATIONS = 100
 TABLE_FRICTION = 0.45
 FINGER_FRICTION = 1.5
@@ -37,8 +38,6 @@ class World:
         self._closed = False
         self.renderer = renderer
         if renderer != "tiny":  # the EGL plugin must be loaded before any body exists
-            from .render.renderers import prepare_renderer
-
             try:
                 prepare_renderer(self.bc, renderer)
             except Exception:

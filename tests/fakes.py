@@ -9,7 +9,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from collect.plan.corpus_plan import SampleJob
+from collect.sample.settings import SampleJob, SampleSettings
 from collect.sample.writer import write_recording
 
 
@@ -44,7 +44,7 @@ def fake_recording(n: int = 120, w: int = 32, h: int = 24, seed: int = 0, lead: 
                            table_crops={"left": (2, 2, 20, 16), "right": (4, 2, 22, 16)}, seconds={})
 
 
-SETTINGS = {"seed": 0, "renderer": "tiny", "width": 32, "height": 24, "png_frames": False, "features": False}
+SETTINGS = SampleSettings(corpus_seed=0, width=32, height=24, renderer="tiny", teacher_camera=True)
 
 
 def write_fake_sample(corpus: Path | str, number: int = 0, action: str = "lift",

@@ -9,11 +9,12 @@ import sys
 import numpy as np
 import pytest
 
-from nico_sim import world as world_module
+from nico_sim import rates
 from nico_sim.render import camera_geometry as geo
 from nico_sim.render import cameras as cam
 from nico_sim.render import ground_truth as gt
 from nico_sim.render import renderers
+from nico_sim.render.eyes import EYES
 from nico_sim.world import World
 
 HALF = 0.025  # the test box: a 5 cm cube
@@ -46,7 +47,7 @@ def scene(world):
 
 @pytest.mark.parametrize("kwargs, word", [
     (dict(width=191), "width 191"), (dict(height=0), "height 0"), (dict(renderer="opengl"), "'opengl'"),
-    (dict(fov_deg=180.0), "fov_deg 180"), (dict(fps=0.0), "fps 0"), (dict(near=0.0), "near 0"),
+    (dict(fov_deg=180.0), "fov_deg 180"), (dict(near=0.0), "near 0"),
 ])
 def test_bad_settings_name_the_value(kwargs, word):
     with pytest.raises(ValueError, match=word):
@@ -61,9 +62,7 @@ def test_field_of_view_is_horizontal_and_frames_come_every_8_steps():
     xy, depth = view.project(np.array([[1.0, 1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 0.0, 0.0]]))
     assert xy[0, 0] == pytest.approx(0.0, abs=1.0) and xy[1, 0] == pytest.approx(192, abs=1.0)
     assert xy[2, 0] == pytest.approx(96, abs=1.0) and np.allclose(depth, 1.0)
-    assert s.steps_per_frame(world_module.TIME_STEP) == 8
-    with pytest.raises(ValueError, match="fps 7"):
-        cam.CameraSettings(fps=7.0).steps_per_frame(world_module.TIME_STEP)
+    assert rates.STEPS_PER_FRAME == 8 and rates.STEPS_PER_FRAME * rates.TIME_STEP == pytest.approx(1 / rates.FPS)
 
 
 # --- frames -----------------------------------------------------------------------------
@@ -183,7 +182,7 @@ def test_table_crop_is_fixed_even_and_shows_the_marked_spot(scene):
     crops = dict(eyes.settings.table_crops)
     frame = eyes.render("right")
     b = eyes.object_box(frame, box)
-    for eye in geo.EYES:
+    for eye in EYES:
         x0, y0, x1, y1 = crops[eye]
         assert 0 <= x0 < x1 <= 192 and 0 <= y0 < y1 <= 144
         assert (x1 - x0) % 2 == 0 and (y1 - y0) % 2 == 0 and (x1 - x0) * (y1 - y0) >= 0.25 * 192 * 144

@@ -20,7 +20,7 @@ def test_written_sample_is_complete_and_passes_verify(tmp_path):
                      png_frames=True)
     job = plan.jobs()[0]
     rec = fake_recording()
-    d = write_recording(plan.out, job, rec, plan.settings_record())
+    d = write_recording(plan.out, job, rec, plan.sample_settings())
     assert d == layout.sample_dir(plan.out, "push", job.sample_number)
     assert verify_sample(d) == []
     assert len(list((d / "camera1").glob("picture-*.png"))) == 120
@@ -43,7 +43,7 @@ def test_writing_the_same_sample_twice_gives_identical_bytes(tmp_path):
     files = []
     for name in ("a", "b"):
         plan = make_plan(tmp_path / name, objects="red car", actions="push", trials=1, resolution="32x24")
-        d = write_recording(plan.out, plan.jobs()[0], fake_recording(), plan.settings_record())
+        d = write_recording(plan.out, plan.jobs()[0], fake_recording(), plan.sample_settings())
         files.append({p.relative_to(d).as_posix(): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()})
     assert files[0] == files[1]
 

@@ -55,7 +55,7 @@ def assert_rows_match_corpus(ds, corpus) -> None:
         want_audio, want_rate = wav_file.read_wav(wav)
         assert rate == want_rate and np.array_equal(audio, want_audio)
         assert row["audio_start_isotime"] == wav_file.wav_start_isotime(wav)
-        for cam in layout.CAMERAS:
+        for cam in layout.EYES:
             assert row[f"{cam}_video"]["bytes"] == (d / layout.video_name(cam)).read_bytes()
 
 

@@ -228,9 +228,9 @@ def test_bf16_features_stay_close_to_fp32(model):
     bf16 = vf.fc6_features(vf.with_precision(vf.build_fc6_model(seed=0), "bf16"), x, SIZE)
     assert bf16.dtype == np.float32
     assert np.linalg.norm(bf16 - fp32) / np.linalg.norm(fp32) < 0.03
-    assert vf.resolve_precision("auto") in vf.PRECISIONS
+    assert vf.resolve_vgg_precision("auto") in vf.PRECISIONS
     with pytest.raises(vf.VisionWeightsError, match="precision 'fp8'"):
-        vf.resolve_precision("fp8")
+        vf.resolve_vgg_precision("fp8")
 
 
 def test_random_weights_description():

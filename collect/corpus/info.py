@@ -6,6 +6,8 @@ import json
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
+
 from collect import layout
 from collect.corpus import sample_db
 from collect.errors import EmilFormatError
@@ -42,8 +44,6 @@ def corpus_info(corpus: Path | str) -> dict:
     for variant, teacher in (("original", False), ("teacher", True)):
         path = packed_path(corpus, teacher)
         if path.is_file():
-            import numpy as np
-
             with np.load(path, allow_pickle=False) as z:
                 packed[variant] = {"pairs": int(z["lengths"].shape[0]),
                                    "streams": {k: list(z[k].shape) for k in ("au", "sm", "vi") if k in z.files},

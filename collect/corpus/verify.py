@@ -15,13 +15,17 @@ from __future__ import annotations
 from pathlib import Path
 
 from collect import atomic
+from collect.corpus.corpus_manifest import corpus_checksums, read_corpus_manifest
 from collect.corpus.sample_db import read_samples
 from collect.errors import EmilFormatError
 from collect.language import TEACHER_VARIANTS_PER_SAMPLE
 from collect.layout import DB_FILE, FEATURES_FILE, VISION_PCA_FILE, db_path, list_sample_dirs, packed_path
+from collect.packed import CorpusError, load_packed
+from collect.plan.corpus_plan import check_corpus_dir, read_settings
 from collect.sample.checks import RULES, Failure, _Collector, verify_sample  # noqa: F401 (RULES: re-exported)
 from collect.sample.features_file import read_features
 from collect.sample.sample_manifest import read_manifest
+from collect.vision.vgg_features import FC6_DIM, VI_DIM, load_pca
 
 
 def _check_db(out: _Collector, corpus: Path, dirs: list[Path]) -> None:
@@ -48,8 +52,6 @@ def _check_db(out: _Collector, corpus: Path, dirs: list[Path]) -> None:
 
 
 def _check_pca(out: _Collector, corpus: Path) -> None:
-    from collect.vision.vgg_features import FC6_DIM, VI_DIM, load_pca
-
     pca_path = corpus / VISION_PCA_FILE
     if not pca_path.is_file():
         out.add("vision_pca", f"samples store 'vi' but {VISION_PCA_FILE} is missing")
@@ -61,8 +63,6 @@ def _check_pca(out: _Collector, corpus: Path) -> None:
 
 
 def _check_corpus_manifest(out: _Collector, corpus: Path, manifest: dict | None) -> None:
-    from collect.corpus.corpus_manifest import corpus_checksums
-
     if manifest is None:
         out.add("corpus_manifest", "manifest.json is missing: the run did not finish (run the same command again)")
         return
@@ -80,8 +80,6 @@ def _check_corpus_manifest(out: _Collector, corpus: Path, manifest: dict | None)
 
 
 def _check_packed(out: _Collector, corpus: Path, ids: list[str], teacher_pairs: int | None) -> None:
-    from collect.packed import CorpusError, load_packed
-
     for teacher in (False, True):
         if teacher and teacher_pairs is None:
             continue
@@ -104,9 +102,6 @@ def _check_packed(out: _Collector, corpus: Path, ids: list[str], teacher_pairs: 
 def verify_corpus(corpus: Path | str, decode_videos: bool = True) -> tuple[list[Failure], int]:
     """All failures of a corpus (every sample's, then the corpus rules) and its number of
     samples. PlanError for a folder that is no corpus (``corpus.check_corpus_dir``)."""
-    from collect.corpus.corpus_manifest import read_corpus_manifest
-    from collect.plan.corpus_plan import check_corpus_dir, read_settings
-
     corpus = check_corpus_dir(corpus)
     manifest = read_corpus_manifest(corpus)
     vocabulary = manifest.get("vocabulary") if manifest else None

@@ -21,16 +21,20 @@ import os
 import shutil
 import time
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from collect import atomic, layout
+from collect.corpus.corpus_manifest import read_corpus_manifest
+from collect.corpus.info import corpus_info, format_info
 from collect.corpus.packing import sample_rows
 from collect.errors import EmilFormatError
 from collect.extras import require
 from collect.language import encode_phonemes
+from collect.plan.corpus_plan import PlanError, read_settings
 from collect.sample import features_file, motor_columns, sample_manifest, synced_csv, wav_file
 from collect.sample.boxes_file import read_boxes
 
@@ -84,7 +88,7 @@ class ExportSummary:
 def features(with_vi: bool):
     """The dataset's `datasets.Features` (COLUMNS, in that order)."""
     datasets = require("datasets", "datasets", "hf")
-    from datasets import Array2D, Audio, List, Value, Video
+    from datasets import Array2D, Audio, List, Value, Video  # the hf extra, checked by require()
 
     text, i32 = Value("string"), Value("int32")
     spec = {
@@ -108,7 +112,7 @@ def features(with_vi: bool):
 def _storage_features(feats):
     """`feats` with Audio as its plain storage struct (datasets 5 needs torchcodec to encode an
     Audio value, even bytes; the cast to Audio afterwards does not)."""
-    from datasets import Audio, Features, Value
+    from datasets import Audio, Features, Value  # the hf extra
 
     return Features({k: {"bytes": Value("binary"), "path": Value("string")} if isinstance(v, Audio) else v
                      for k, v in feats.items()})
@@ -134,7 +138,7 @@ def sample_record(sample_dir: Path, streams: dict) -> dict:
         "touch_count": right.touch_count, "boxes": read_boxes(sample_dir).astype(np.int32),
         "audio": {"bytes": wav.read_bytes(), "path": wav.name}, "audio_start_isotime": wav_file.wav_start_isotime(wav),
     }
-    for cam in layout.CAMERAS:
+    for cam in layout.EYES:
         video = sample_dir / layout.video_name(cam)
         row[f"{cam}_video"] = {"bytes": video.read_bytes(), "path": video.name}
     row.update(streams["streams"])
@@ -162,9 +166,6 @@ def check_export(corpus: Path | str, out: Path | str, fmt: str = "hf") -> list[P
 
 def _stream_settings(corpus: Path, dirs: list[Path]) -> tuple[str, bool]:
     """(sensorimotor key of the packed sets, whether every sample has `vi`)."""
-    from collect.corpus.corpus_manifest import read_corpus_manifest
-    from collect.plan.corpus_plan import read_settings
-
     settings = read_settings(corpus) or (read_corpus_manifest(corpus) or {}).get("settings") or {}
     with_vi = all("vi" in features_file.read_features(d) for d in dirs)
     return settings.get("packed_sm", "sm"), with_vi
@@ -172,7 +173,7 @@ def _stream_settings(corpus: Path, dirs: list[Path]) -> tuple[str, bool]:
 
 def _write_shards(dirs: list[Path], feats, sm_key: str, folder: Path, shard_bytes: int,
                   progress: Callable[[str], None] | None) -> list[Path]:
-    import datasets
+    import datasets  # the hf extra
 
     folder.mkdir(parents=True)
     storage = _storage_features(feats)
@@ -191,7 +192,7 @@ def _write_shards(dirs: list[Path], feats, sm_key: str, folder: Path, shard_byte
         streams["streams"] = {key: streams["streams"][key] for key in ("au", "sm", "vi") if key in feats}
         row = sample_record(d, streams)
         batch.append(row)
-        size += len(row["audio"]["bytes"]) + sum(len(row[f"{c}_video"]["bytes"]) for c in layout.CAMERAS)
+        size += len(row["audio"]["bytes"]) + sum(len(row[f"{c}_video"]["bytes"]) for c in layout.EYES)
         if progress:
             progress(f"{k + 1}/{len(dirs)} {row['sample_id']}")
         if size >= shard_bytes:
@@ -207,10 +208,6 @@ def _write_shards(dirs: list[Path], feats, sm_key: str, folder: Path, shard_byte
 
 def dataset_card(corpus: Path, out_name: str, n_rows: int, with_vi: bool) -> str:
     """README.md of the export: loading, columns, the corpus's summary and settings, licences."""
-    from importlib.resources import files
-
-    from collect.corpus.info import corpus_info, format_info
-    from collect.plan.corpus_plan import PlanError
 
     try:
         info = corpus_info(corpus)

@@ -15,7 +15,7 @@ from collect.sample import features_file, sample_manifest, sim_clock, video_file
 
 def write_plots(corpus: Path | str) -> list[Path]:
     """Write the overview figures; returns their paths."""
-    import matplotlib
+    import matplotlib  # on demand: only --plots draws, and the Agg backend goes first
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -25,6 +25,8 @@ import json
 from contextlib import ExitStack
 from pathlib import Path
 
+import cv2
+import librosa
 import numpy as np
 
 from collect import atomic, layout
@@ -33,6 +35,7 @@ from collect.extras import require
 from collect.layout import TEACHER_VIDEO
 from collect.sample import motor_columns, reader, sim_clock, synced_csv, video_file, wav_file
 from collect.sample.boxes_file import read_boxes
+from collect.sample.preprocess import mono
 
 APP_ID = "nico_emil_sim"
 TIMELINE = "time"
@@ -63,7 +66,7 @@ def _seconds_ns(seconds: np.ndarray) -> np.ndarray:
 
 
 def _blueprint(teacher: bool):
-    import rerun.blueprint as rrb
+    import rerun.blueprint as rrb  # the viz extra, checked by require()
 
     eyes = [rrb.Spatial2DView(origin="cameras/right", name="right eye + box"),
             rrb.Spatial2DView(origin="cameras/left", name="left eye")]
@@ -95,8 +98,6 @@ def _frame_times(times: np.ndarray, n: int) -> np.ndarray:
 
 
 def _log_video(rr, rec, entity: str, path: Path, times: np.ndarray) -> int:
-    import cv2
-
     k = 0
     for batch in video_file.iter_video_batches(path, 64):
         blobs = []
@@ -147,9 +148,6 @@ def waveform_envelope(audio: np.ndarray, bin_size: int = WAVEFORM_BIN) -> np.nda
 def spectrogram_frames(audio: np.ndarray, sample_rate: int) -> tuple[np.ndarray, np.ndarray]:
     """The spectrogram stream: (start seconds [K], uint8 images [K, SPEC_MELS, window]) where
     image k shows the SPEC_WINDOW_S seconds before its time, low frequencies at the bottom."""
-    import librosa
-
-    from collect.sample.preprocess import mono
 
     hop = int(round(SPEC_HOP_S * sample_rate))
     mel = librosa.feature.melspectrogram(y=mono(audio), sr=sample_rate, n_fft=4 * hop, hop_length=hop,
@@ -215,7 +213,7 @@ def record_sample(sample_dir: Path | str, out: Path | str | None = None, spawn: 
             rec.save(stack.enter_context(atomic.atomic_file(out)), default_blueprint=_blueprint(teacher))
         rec.send_recording_name(f"{sample.sample_id} {sample.manifest['label']}")
         _log_text(rr, rec, sample.manifest)
-        for cam in layout.CAMERAS:
+        for cam in layout.EYES:
             _log_video(rr, rec, f"cameras/{cam}", sample.path / layout.video_name(cam),
                        stamps_ns(sample.cameras[cam].isotime))
         right_times = stamps_ns(sample.cameras["right"].isotime)

@@ -25,9 +25,23 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from collect import atomic
+from collect.language import ACTIONS, VocabularyError, check_catalog
 from collect.layout import DB_FILE, SETTINGS_FILE, STATE_DIR, db_path, list_sample_dirs, state_path
 from collect.sample.preprocess import derive_seed
-from collect.vision.vgg_features import DEFAULT_INPUT_SIZE
+from collect.sample.settings import SampleJob, SampleSettings
+from collect.vision.vgg_features import (
+    DEFAULT_INPUT_SIZE,
+    PRECISIONS,
+    VisionWeightsError,
+    check_weights,
+    resolve_vgg_precision,
+    resolve_weights,
+    weights_description,
+)
+from collect.vision.views import VIEWS, VisionSettings
+from nico_sim.objects import object_names
+from nico_sim.render.eyes import check_image_size
+from nico_sim.render.renderers import RENDERERS
 
 DEFAULT_TRIALS = 2
 DEFAULT_SEED = 0
@@ -47,21 +61,6 @@ VISION_SETTINGS = ("features", "vgg_weights", "vgg_size", "vgg_view", "vgg_preci
 
 class PlanError(ValueError):
     """Bad input for a corpus run; the message is one line naming the value and what is allowed."""
-
-
-@dataclass(frozen=True)
-class SampleJob:
-    """One sample to record: its address, trial and episode seed."""
-
-    sample_number: int
-    object_name: str
-    action: str
-    trial: int
-    seed: int
-
-    @property
-    def sample_id(self) -> str:
-        return f"{self.action}/{self.sample_number}"
 
 
 @dataclass(frozen=True)
@@ -91,8 +90,6 @@ class CorpusPlan:
 
     def jobs(self) -> list[SampleJob]:
         """The samples of the plan, ordered by sample number."""
-        from nico_sim.objects import object_names
-
         all_objects = object_names()
         all_actions = _all_actions()
         out = []
@@ -110,27 +107,26 @@ class CorpusPlan:
         doc["actions"] = list(self.actions)
         return doc
 
-    def vision(self):
-        """The visual features' settings (``vision_views.VisionSettings``); None without features."""
+    def vision(self) -> VisionSettings | None:
+        """The visual features' settings; None without features."""
         return vision_settings(self.settings_record())
 
+    def sample_settings(self) -> SampleSettings:
+        """The frozen settings every worker records and writes its samples with."""
+        return SampleSettings(corpus_seed=self.seed, width=self.width, height=self.height, renderer=self.renderer,
+                              teacher_camera=self.teacher_camera, png_frames=self.png_frames, vision=self.vision())
 
-def vision_settings(settings: dict):
+
+def vision_settings(settings: dict) -> VisionSettings | None:
     """The VisionSettings of a stored settings record (None when it has no features)."""
-    from collect.vision.views import VisionSettings
-
     if not settings.get("features"):
         return None
-    from collect.vision.vgg_features import resolve_precision, weights_description
-
     return VisionSettings(weights_description(settings["vgg_weights"]),
                           settings.get("vgg_view", "full"), int(settings["vgg_size"]),
-                          resolve_precision(settings.get("vgg_precision", "fp32")))
+                          resolve_vgg_precision(settings.get("vgg_precision", "fp32")))
 
 
 def _all_actions() -> tuple[str, ...]:
-    from collect.language import ACTIONS
-
     return ACTIONS
 
 
@@ -155,8 +151,6 @@ def sample_seed(corpus_seed: int, object_name: str, action: str, trial: int) -> 
 
 def parse_objects(text: str) -> tuple[str, ...]:
     """'all' or comma-separated catalog names -> names in catalog order."""
-    from nico_sim.objects import object_names
-
     names = object_names()
     if text.strip() == "all":
         return tuple(names)
@@ -186,16 +180,16 @@ _RES_RE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
 
 
 def parse_resolution(text: str) -> tuple[int, int]:
-    """'WxH' -> (W, H), both even integers in [16, 2048]."""
-    from nico_sim.render.cameras import MAX_SIZE
-
+    """'WxH' -> (W, H), both even integers in [16, 2048] (``nico_sim.render.eyes.check_image_size``)."""
     m = _RES_RE.match(text)
     if not m:
         raise PlanError(f"--resolution {text!r}: expected WIDTHxHEIGHT, e.g. 192x144")
     w, h = int(m.group(1)), int(m.group(2))
     for name, v in (("width", w), ("height", h)):
-        if not 16 <= v <= MAX_SIZE or v % 2:
-            raise PlanError(f"--resolution {text!r}: {name} {v} must be an even integer in [16, {MAX_SIZE}]")
+        try:
+            check_image_size(name, v)
+        except ValueError as exc:
+            raise PlanError(f"--resolution {text!r}: {exc}") from None
     return w, h
 
 
@@ -240,8 +234,6 @@ def check_output_dir(out: Path) -> None:
 def check_vgg_weights(weights: str) -> None:
     """--vgg-weights must be usable (``vision_features.check_weights``; 'imagenet' is
     downloaded here, before any work); PlanError otherwise."""
-    from collect.vision.vgg_features import VisionWeightsError, check_weights
-
     try:
         check_weights(weights)
     except VisionWeightsError as exc:
@@ -301,11 +293,6 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
     ``workers`` of None means all cores). Nothing is written except a removed probe file in
     `out` (and, for --vgg-weights imagenet, the downloaded weights in the torch hub cache).
     ``vision_change``: the plan may change an existing corpus's visual-feature settings."""
-    from collect.language import VocabularyError, check_catalog
-    from collect.vision.vgg_features import PRECISIONS, VisionWeightsError, resolve_precision, resolve_weights
-    from collect.vision.views import VIEWS
-    from nico_sim.render.renderers import RENDERERS
-
     obj = parse_objects(objects)
     act = parse_actions(actions)
     try:
@@ -325,7 +312,7 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
     if vgg_view not in VIEWS:
         raise PlanError(f"--vgg-view {vgg_view!r}: allowed are {', '.join(VIEWS)}")
     try:
-        precision = resolve_precision(vgg_precision)
+        precision = resolve_vgg_precision(vgg_precision)
     except VisionWeightsError:
         raise PlanError(f"--vgg-precision {vgg_precision!r}: allowed are auto, "
                         f"{', '.join(PRECISIONS)}") from None

@@ -16,19 +16,19 @@ from __future__ import annotations
 import json
 import sys
 
+from collect.corpus.corpus_manifest import write_corpus_manifest
+from collect.corpus.packing import pack_corpus
+from collect.corpus.sample_db import rebuild_db
+from collect.export.plots import write_plots
+from collect.language import vocabulary as catalog_vocabulary
 from collect.layout import SETTINGS_FILE, list_sample_dirs, state_path
+from collect.plan.vision_step import run_vision_step
 
 
 def finish_corpus(plan, quiet: bool = False, missing: list[str] = (), feed=None) -> str | None:
     """Run the finishing steps of ``plan`` (a CorpusPlan) in order; returns the vision
     weights description (None without visual features or samples). ``feed``: the run's
     ``vision_feed.FC6Feed``, the PCA's accumulation done while the samples recorded."""
-    from collect.corpus.corpus_manifest import write_corpus_manifest
-    from collect.corpus.packing import pack_corpus
-    from collect.corpus.sample_db import rebuild_db
-    from collect.language import vocabulary as catalog_vocabulary
-    from collect.plan.vision_step import run_vision_step
-
     corpus = plan.out
     say = (lambda s: None) if quiet else (lambda s: print(s, file=sys.stderr))
     rebuild_db(corpus)
@@ -45,7 +45,5 @@ def finish_corpus(plan, quiet: bool = False, missing: list[str] = (), feed=None)
                 teacher=plan.teacher_data)
     write_corpus_manifest(corpus, settings, vocab, vision, missing=sorted(missing))
     if plan.plots:
-        from collect.export.plots import write_plots
-
         write_plots(corpus)
     return vision.weights if vision is not None else None

@@ -24,7 +24,9 @@ moment and starting the same command again gives the same corpus as one uninterr
 """
 from __future__ import annotations
 
+import fcntl
 import json
+import resource
 import signal
 import sys
 import time
@@ -37,13 +39,19 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable
 
+from tqdm import tqdm
+
 from collect import atomic
 from collect.errors import EmilFormatError
 from collect.layout import CORPUS_MANIFEST, RUN_LOCK, list_sample_dirs, sample_dir, state_path, timing_path
-from collect.plan.corpus_plan import CorpusPlan, SampleJob, write_settings
+from collect.plan.corpus_plan import CorpusPlan, PlanError, write_settings
 from collect.plan.finishing import finish_corpus
 from collect.plan.vision_feed import FC6Feed, folder_key
+from collect.plan.vision_step import FC6Loader
+from collect.ray_engine import TaskLost, check_shared_folder, cluster, cluster_cpus, run_tasks
 from collect.sample.sample_manifest import read_manifest
+from collect.sample.settings import SampleJob, SampleSettings
+from collect.sample.writer import write_recording
 
 # --------------------------------------------------------------------------------------
 # Worker side
@@ -53,29 +61,25 @@ _WORKER: dict = {}
 
 
 def _init_worker(features: bool, vgg_weights: str, precision: str) -> None:
-    import torch
+    import torch  # in the workers only: the driver never runs torch
 
     torch.set_num_threads(1)
     if features:
-        from collect.plan.vision_step import FC6Loader
-
         _WORKER["model"] = FC6Loader(vgg_weights, precision)()
 
 
-def record_job(corpus: str, job: SampleJob, settings: dict) -> dict:
+def record_job(corpus: str, job: SampleJob, settings: SampleSettings) -> dict:
     """Record and write one sample (runs in a worker); returns its result record."""
-    import resource
-
-    from collect.sample.writer import write_recording
+    # here, not at the top: only the workers simulate (the driver never loads PyBullet)
     from nico_sim.recording import RecordingSettings, record_sample
     from nico_sim.render.cameras import CameraSettings
 
     t0 = time.perf_counter()
     result: dict = {"id": job.sample_id, "job": job}
     try:
-        cam = CameraSettings(width=settings["width"], height=settings["height"], renderer=settings["renderer"])
+        cam = CameraSettings(width=settings.width, height=settings.height, renderer=settings.renderer)
         rec = record_sample(job.object_name, job.action, job.seed,
-                            RecordingSettings(camera=cam, teacher=settings["teacher_camera"], audio=True))
+                            RecordingSettings(camera=cam, teacher=settings.teacher_camera, audio=True))
         t1 = time.perf_counter()
         model = _WORKER.get("model")
         write_recording(corpus, job, rec, settings, fc6_model=model)
@@ -90,7 +94,7 @@ def record_job(corpus: str, job: SampleJob, settings: dict) -> dict:
     return result
 
 
-def record_job_ray(corpus: str, job: SampleJob, settings: dict, init_args: tuple) -> dict:
+def record_job_ray(corpus: str, job: SampleJob, settings: SampleSettings, init_args: tuple) -> dict:
     """``record_job`` as a Ray task: a Ray worker process is reused across tasks, so it is
     set up (as ``_init_worker``) on its first sample of a run's settings."""
     if _WORKER.get("init") != init_args:
@@ -166,8 +170,6 @@ def _save_timing(corpus: Path, result: dict) -> None:
 
 
 def _progress(total: int, initial: int, quiet: bool):
-    from tqdm import tqdm
-
     return tqdm(total=total, initial=initial, unit="sample", dynamic_ncols=True, disable=quiet,
                 file=sys.stderr, desc="recording", smoothing=0.1)
 
@@ -194,7 +196,7 @@ def record_samples(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, qu
 
 def _record_local(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar, on_done=None) -> None:
     corpus = plan.out
-    settings = plan.settings_record()
+    settings = plan.sample_settings()
     workers = max(1, min(plan.workers, len(jobs)))
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_init_worker,
                                initargs=_init_args(plan))
@@ -244,9 +246,7 @@ def _sigint_held():
 def _record_ray(ray, plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar, on_done=None) -> None:
     """One Ray task per sample (1 CPU each, 2 per cluster CPU in flight); a worker that dies
     costs its sample a retry, a sample's own error is its result (reported once)."""
-    from collect.ray_engine import TaskLost, cluster_cpus, run_tasks
-
-    corpus, settings, init_args = str(plan.out), plan.settings_record(), _init_args(plan)
+    corpus, settings, init_args = str(plan.out), plan.sample_settings(), _init_args(plan)
     for job, res in run_tasks(ray, record_job_ray, jobs, lambda j: (corpus, j, settings, init_args),
                               num_cpus=1, window=2 * cluster_cpus(ray)):
         if isinstance(res, TaskLost):
@@ -309,8 +309,6 @@ def run_corpus(plan: CorpusPlan, quiet: bool = False, engine: str = "local",
             on_locked()
         if engine != "ray":
             return _run_locked(plan, quiet, t0)
-        from collect.ray_engine import check_shared_folder, cluster
-
         with cluster(ray_address, plan.workers) as ray:
             check_shared_folder(ray, state_path(corpus))
             return _run_locked(plan, quiet, t0, ray)
@@ -320,9 +318,6 @@ def run_corpus(plan: CorpusPlan, quiet: bool = False, engine: str = "local",
 
 def _lock(corpus: Path):
     """Hold <corpus>/.collect/run.lock for the run (one run per corpus at a time)."""
-    import fcntl
-
-    from collect.plan.corpus_plan import PlanError
 
     state_path(corpus).mkdir(parents=True, exist_ok=True)
     fh = open(state_path(corpus, RUN_LOCK), "a")  # not "w": a refused run changes nothing

@@ -19,6 +19,7 @@ from typing import Iterable
 import numpy as np
 
 from collect.layout import fc6_cache_path
+from collect.vision.vgg_features import FC6_DIM, PCAAccumulator
 
 
 def folder_key(action: str, sample_number: int) -> tuple[str, int]:
@@ -32,8 +33,6 @@ class FC6Feed:
 
     def __init__(self, corpus: Path | str, vision, order: Iterable[tuple[str, int]],
                  ready: Iterable[tuple[str, int]] = ()):
-        from collect.vision.vgg_features import FC6_DIM, PCAAccumulator
-
         self.corpus = Path(corpus)
         self.vision = vision
         self.order = sorted(folder_key(*k) for k in order)

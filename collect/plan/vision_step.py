@@ -7,7 +7,10 @@ PCA stored in ``vision_pca.npz``. Skipped when nothing it depends on changed
 from __future__ import annotations
 
 import json
+import warnings
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable
 
@@ -26,20 +29,9 @@ from collect.layout import (
 )
 from collect.sample.features_file import read_features, write_features
 from collect.sample.sample_manifest import refresh_manifest, sha256_file
+from collect.vision.fc6_cache import cache_fc6
+from collect.vision.vgg_features import FC6_DIM, VI_DIM, PCAAccumulator, load_fc6_model, save_pca
 from collect.vision.views import VisionSettings
-
-
-def cache_fc6(corpus: Path | str, action: str, sample_number: int, folder: Path, model, vision) -> Path:
-    """fc6 of a sample folder's right eye (``vision``: VisionSettings), stored float16 in the
-    corpus's fc6 cache."""
-    from collect.vision.views import sample_fc6
-
-    feats = sample_fc6(model, folder, vision)
-    path = fc6_cache_path(corpus, vision, action, sample_number)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic.atomic_file(path) as tmp, open(tmp, "wb") as fh:
-        np.save(fh, feats)
-    return path
 
 
 def write_vi(sample_dir: Path, vi: np.ndarray) -> None:
@@ -72,9 +64,6 @@ def compute_missing_fc6(corpus: Path, dirs: list[Path], vision: VisionSettings, 
                         workers: int = 1, progress: Callable[[str], None] | None = None) -> None:
     """Cache the fc6 features of the samples that lack them, in ``workers`` spawned processes
     (each loads its model with ``model_loader``, a picklable callable)."""
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
     missing = [d for d in dirs if not fc6_cache_path(corpus, vision, d.parent.name, int(d.name)).is_file()]
     if not missing:
         return
@@ -97,8 +86,6 @@ def vision_step(corpus: Path | str, model_loader: Callable, vision: VisionSettin
     """PCA of the corpus's fc6 features and `vi` in every sample (see the module docstring).
     ``feed`` (a ``vision_feed.FC6Feed`` of this run) holds the accumulation of the leading
     folders already; the rest are added here, in the same order."""
-    from collect.vision.vgg_features import FC6_DIM, VI_DIM, PCAAccumulator, save_pca
-
     corpus = Path(corpus)
     dirs = list_sample_dirs(corpus)
     compute_missing_fc6(corpus, dirs, vision, model_loader, workers, progress)
@@ -144,11 +131,8 @@ class FC6Loader:
     precision: str
 
     def __call__(self):
-        import warnings
 
-        import torch
-
-        from collect.vision.vgg_features import load_fc6_model
+        import torch  # on demand: seconds to import, needed only where fc6 is computed
 
         torch.set_num_threads(1)
         with warnings.catch_warnings():

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
+import cv2
 import numpy as np
 
 from collect import layout
@@ -71,8 +72,8 @@ RULES: dict[str, str] = {
 
 REQUIRED_FILES: tuple[str, ...] = (
     layout.MANIFEST_FILE, layout.BOXES_FILE,
-    *(layout.synced_csv_name(c, norm) for c in layout.CAMERAS for norm in (False, True)),
-    *(layout.video_name(c, "full") for c in layout.CAMERAS),
+    *(layout.synced_csv_name(c, norm) for c in layout.EYES for norm in (False, True)),
+    *(layout.video_name(c, "full") for c in layout.EYES),
 )
 
 
@@ -250,7 +251,7 @@ def verify_sample(path: Path | str, decode_videos: bool = True,
 
     cams: dict[str, synced_csv.SyncedData] = {}
     first_stamp = None
-    for cam in layout.CAMERAS:
+    for cam in layout.EYES:
         raw_path = path / layout.synced_csv_name(cam)
         if not raw_path.is_file():
             continue
@@ -296,8 +297,6 @@ def verify_sample(path: Path | str, decode_videos: bool = True,
 def _video_frames(video: Path, decode: bool) -> int:
     if decode:
         return video_file.count_video_frames(video)
-    import cv2
-
     cap = video_file.open_capture(video)
     try:
         return int(cap.get(cv2.CAP_PROP_FRAME_COUNT))

@@ -29,7 +29,9 @@ import hashlib
 from pathlib import Path
 from typing import Mapping, TypeVar
 
+import librosa
 import numpy as np
+from scipy.ndimage import uniform_filter1d
 
 from collect.layout import synced_csv_name
 from collect.sample.motor_columns import ARM_MOTORS, MOTORS, normalise_currents, normalise_positions
@@ -76,8 +78,6 @@ def mono(audio: np.ndarray) -> np.ndarray:
 def mfcc_frames(audio: np.ndarray, sample_rate: int, n_frames: int, audio_offset_s: float,
                 fps: float = FPS, n_mfcc: int = N_MFCC) -> np.ndarray:
     """13 MFCCs per camera frame: float32 [n_frames, n_mfcc] (see the module docstring)."""
-    import librosa
-
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
     hop, win, n_fft = mfcc_params(sample_rate, fps)
@@ -121,8 +121,6 @@ def sensorimotor_stream(data: SyncedData) -> np.ndarray:
 
 def smooth(stream: np.ndarray, points: int) -> np.ndarray:
     """Centred moving average over `points` (odd) rows; ends repeat the edge row."""
-    from scipy.ndimage import uniform_filter1d
-
     if points < 1 or points % 2 == 0:
         raise ValueError(f"smoothing needs an odd number of points >= 1, got {points}")
     stream = np.asarray(stream)

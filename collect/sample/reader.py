@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from collect.layout import CAMERAS, synced_csv_name
+from collect.layout import EYES, synced_csv_name
 from collect.sample.sample_manifest import read_manifest
 from collect.sample.synced_csv import SyncedData, read_synced_csv
 from collect.sample.wav_file import find_wav
@@ -28,5 +28,5 @@ def read_sample(path: Path | str) -> EmilSample:
     """Read a sample folder's manifest, synced CSVs (raw) and locate its wav."""
     path = Path(path)
     return EmilSample(path, read_manifest(path),
-                      {c: read_synced_csv(path / synced_csv_name(c)) for c in CAMERAS},
+                      {c: read_synced_csv(path / synced_csv_name(c)) for c in EYES},
                       find_wav(path))

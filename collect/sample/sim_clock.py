@@ -7,8 +7,7 @@ from __future__ import annotations
 from datetime import datetime, timedelta
 
 from collect.errors import EmilFormatError
-
-FPS = 30.0  # camera frames (and synced CSV rows) per second
+from nico_sim.rates import FPS
 
 CORPUS_EPOCH = datetime(2018, 1, 8, 9, 0, 0)
 SAMPLE_SPACING_S = 60.0  # clock distance between consecutive samples (a sample lasts < 30 s)

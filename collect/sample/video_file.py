@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Iterator, Sequence
 
+import cv2
 import numpy as np
 
 from collect import atomic
@@ -15,8 +16,6 @@ from collect.sample.sim_clock import FPS
 def write_video(path: Path | str, frames: np.ndarray, fps: float = FPS) -> Path:
     """Write RGB frames uint8 [N, H, W, 3] as an mp4v video, atomically; checks the file
     opens and reads back N frames. H and W must be even (mp4v drops an odd last row)."""
-    import cv2
-
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8 or len(frames) == 0:
         raise ValueError(f"frames must be uint8 [N>0, H, W, 3] RGB, got {frames.dtype} {frames.shape}")
@@ -40,8 +39,6 @@ def write_video(path: Path | str, frames: np.ndarray, fps: float = FPS) -> Path:
 
 
 def open_capture(path: Path | str):
-    import cv2
-
     if not Path(path).is_file():
         raise EmilFormatError(f"video {path} does not exist")
     cap = cv2.VideoCapture(str(path))
@@ -64,8 +61,6 @@ def count_video_frames(path: Path | str) -> int:
 
 def read_video(path: Path | str, max_frames: int | None = None) -> np.ndarray:
     """Decoded frames as RGB uint8 [N, H, W, 3] (at most `max_frames`)."""
-    import cv2
-
     cap = open_capture(path)
     frames = []
     try:
@@ -83,8 +78,6 @@ def read_video(path: Path | str, max_frames: int | None = None) -> np.ndarray:
 
 def iter_video_batches(path: Path | str, batch_size: int = 32) -> Iterator[np.ndarray]:
     """Decoded RGB frames in batches uint8 [<=batch_size, H, W, 3], without holding the video."""
-    import cv2
-
     cap = open_capture(path)
     try:
         batch = []

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import soundfile as sf
 
 from collect import atomic
 from collect.errors import EmilFormatError
@@ -20,8 +21,6 @@ WAV_CHANNELS = 2
 def write_wav(sample_dir: Path | str, audio: np.ndarray, start_isotime: str,
               sample_rate: int = WAV_SAMPLE_RATE) -> Path:
     """Write stereo audio [n, 2] (float in [-1, 1], clipped; or int16) as 16-bit PCM."""
-    import soundfile as sf
-
     audio = np.asarray(audio)
     if audio.ndim != 2 or audio.shape[1] != WAV_CHANNELS:
         raise ValueError(f"audio must be stereo [n, 2], got shape {audio.shape}")
@@ -48,8 +47,6 @@ def find_wav(sample_dir: Path | str) -> Path:
 
 def read_wav(path: Path | str) -> tuple[np.ndarray, int]:
     """Audio as float32 [n, channels] in [-1, 1], and its sample rate."""
-    import soundfile as sf
-
     try:
         audio, sr = sf.read(str(path), dtype="float32", always_2d=True)
     except (RuntimeError, sf.LibsndfileError) as exc:
@@ -71,8 +68,6 @@ class WavInfo:
 
 def wav_info(path: Path | str) -> WavInfo:
     """Length, rate, channels and encoding of a wav without reading its samples."""
-    import soundfile as sf
-
     try:
         info = sf.info(str(path))
     except (RuntimeError, sf.LibsndfileError) as exc:

@@ -20,8 +20,8 @@ there; the manifest last; names from ``collect.layout``):
 The streams in features.npz are computed from the files as written (the 16-bit wav and the
 6-decimal CSV: ``preprocess.sample_features``), so they can be recomputed from the folder.
 The VGG16 fc6 features of the right eye (decoded from the mp4 as written, in the view of
-the corpus's settings: ``vision_views``) are cached under ``<corpus>/.collect/fc6/<settings
-key>/`` for the corpus-wide PCA (``vision_step``).
+the corpus's settings: ``collect.vision.views``) are cached under ``<corpus>/.collect/fc6/<settings
+key>/`` for the corpus-wide PCA (``collect.vision.fc6_cache``).
 """
 from __future__ import annotations
 
@@ -29,22 +29,25 @@ import json
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from collect import atomic
 from collect.errors import EmilFormatError
 from collect.language import label_text, label_words, phonemes
-from collect.layout import BOXES_FILE, CAMERAS, META_FILE, PNG_FOLDERS, TEACHER_VIDEO, sample_dir, video_name
-from collect.plan.corpus_plan import SampleJob, vision_settings
+from collect.layout import BOXES_FILE, EYES, META_FILE, PNG_FOLDERS, TEACHER_VIDEO, sample_dir, video_name
 from collect.provenance import code_fingerprint, software_version
 from collect.sample.boxes_file import boxes_csv
 from collect.sample.features_file import write_features
 from collect.sample.preprocess import sample_features
 from collect.sample.sample_manifest import write_manifest
+from collect.sample.settings import SampleJob, SampleSettings
 from collect.sample.sim_clock import FPS, frame_isotimes, isotime, sample_clock_offset_s
 from collect.sample.synced_csv import SyncedData, write_camera_csvs
 from collect.sample.video_file import crop_frames, write_video
 from collect.sample.wav_file import write_wav
+from collect.vision.fc6_cache import cache_fc6
+from nico_sim.objects import object_spec
 
 
 def synced_rows(recording, start_offset_s: float) -> SyncedData:
@@ -73,21 +76,19 @@ def _plain(value):
 
 def object_properties(object_name: str) -> dict:
     """The catalog entry of an object as plain data."""
-    from nico_sim.objects import object_spec
-
     spec = object_spec(object_name)
     doc = _plain(spec)
     doc["size_m"] = spec.size
     return doc
 
 
-def sample_meta(job: SampleJob, recording, settings: dict) -> dict:
+def sample_meta(job: SampleJob, recording, settings: SampleSettings) -> dict:
     """meta.json of one sample (deterministic: no wall-clock values)."""
     ep = recording.episode
     words = label_words(job.action, job.object_name)
     return {
         "sample_number": job.sample_number, "action": job.action, "object_name": job.object_name,
-        "trial": job.trial, "seed": job.seed, "corpus_seed": settings["seed"],
+        "trial": job.trial, "seed": job.seed, "corpus_seed": settings.corpus_seed,
         "label": label_text(words), "words": words, "phonemes": phonemes(words),
         "object": object_properties(job.object_name),
         "outcome": _plain(ep.outcome.as_dict()),
@@ -95,7 +96,7 @@ def sample_meta(job: SampleJob, recording, settings: dict) -> dict:
         "phases": list(ep.phases),
         "n_frames": int(ep.n_frames), "duration_s": ep.n_frames / FPS,
         "audio_lead_s": float(recording.audio_lead_s),
-        "renderer": settings["renderer"], "resolution": [settings["width"], settings["height"]],
+        "renderer": settings.renderer, "resolution": [settings.width, settings.height],
         "camera": _plain(recording.camera_record),
         "table_crops": {k: list(v) for k, v in recording.table_crops.items()},
         "teacher_camera": recording.teacher is not None,
@@ -104,17 +105,16 @@ def sample_meta(job: SampleJob, recording, settings: dict) -> dict:
 
 
 def _write_pngs(folder: Path, frames: np.ndarray) -> None:
-    import cv2
-
     folder.mkdir()
     for k, frame in enumerate(frames):
         if not cv2.imwrite(str(folder / f"picture-{k + 1}.png"), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR)):
             raise EmilFormatError(f"OpenCV cannot write {folder / f'picture-{k + 1}.png'}")
 
 
-def write_recording(corpus: Path | str, job: SampleJob, recording, settings: dict, fc6_model=None) -> Path:
+def write_recording(corpus: Path | str, job: SampleJob, recording, settings: SampleSettings,
+                    fc6_model=None) -> Path:
     """Write the sample folder of `job` from `recording` and, with `fc6_model`, cache the
-    right-eye fc6 features. The corpus's database is written by the finishing steps
+    right-eye fc6 features (``settings.vision`` names the cache). The corpus's database is written by the finishing steps
     (``collect.plan.finishing``), from the complete folders. Returns the sample folder."""
     corpus = Path(corpus)
     offset = sample_clock_offset_s(job.sample_number)
@@ -127,7 +127,7 @@ def write_recording(corpus: Path | str, job: SampleJob, recording, settings: dic
     if recording.audio is None:
         raise ValueError(f"sample {job.sample_id}: the recording has no audio (record with audio=True)")
     with atomic.atomic_dir(final) as tmp:
-        for cam in CAMERAS:
+        for cam in EYES:
             write_camera_csvs(tmp, cam, rows)
             write_video(tmp / video_name(cam, "full"), videos[cam])
             crop = recording.table_crops[cam]
@@ -136,14 +136,12 @@ def write_recording(corpus: Path | str, job: SampleJob, recording, settings: dic
             write_video(tmp / TEACHER_VIDEO, recording.teacher)
         write_wav(tmp, recording.audio, wav_stamp)
         atomic.write_bytes(tmp / BOXES_FILE, boxes_csv(recording.boxes))
-        if settings.get("png_frames"):
+        if settings.png_frames:
             for cam, folder in PNG_FOLDERS.items():
                 _write_pngs(tmp / folder, videos[cam])
         write_features(tmp, sample_features(tmp))
         atomic.write_text(tmp / META_FILE, json.dumps(meta, indent=1) + "\n")
         if fc6_model is not None:
-            from collect.plan.vision_step import cache_fc6
-
-            cache_fc6(corpus, job.action, job.sample_number, tmp, fc6_model, vision_settings(settings))
+            cache_fc6(corpus, job.action, job.sample_number, tmp, fc6_model, settings.vision)
         write_manifest(tmp, meta)
     return final

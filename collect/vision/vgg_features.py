@@ -36,13 +36,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlparse
 
+import cv2
 import numpy as np
 from scipy.linalg.blas import dsyrk
+from scipy.sparse.linalg import eigsh
 
 from collect.errors import EmilFormatError
 from collect.layout import VISION_PCA_FILE  # noqa: F401 (VISION_PCA_FILE: re-exported)
 from collect.sample.features_file import write_npz
 from collect.sample.sample_manifest import sha256_file
+from collect.vision.vgg_fused import fused_forward
 
 FC6_DIM = 4096
 VI_DIM = 19
@@ -66,7 +69,7 @@ class VisionWeightsError(ValueError):
 # --------------------------------------------------------------------------------------
 
 def _torch():
-    import torch
+    import torch  # on demand: seconds to import, needed only where fc6 is computed
 
     return torch
 
@@ -205,7 +208,7 @@ def _load_file(path: Path, source: str):
 
 def imagenet_weights_url() -> str:
     """torchvision's download URL of the VGG16 IMAGENET1K_V1 weights."""
-    from torchvision.models import VGG16_Weights
+    from torchvision.models import VGG16_Weights  # on demand, as torch
 
     return VGG16_Weights.IMAGENET1K_V1.url
 
@@ -216,7 +219,7 @@ def download_imagenet_weights(url: str | None = None) -> Path:
     carries and writes through a temporary file, so a failed or corrupt download leaves
     nothing behind; VisionWeightsError (one line: the file and where to put it) if it fails."""
     torch = _torch()
-    from torch.hub import HASH_REGEX, download_url_to_file
+    from torch.hub import HASH_REGEX, download_url_to_file  # on demand, as torch
 
     url = url or imagenet_weights_url()
     name = Path(urlparse(url).path).name
@@ -307,8 +310,10 @@ def cpu_supports_bf16() -> bool:
     return "amx_bf16" in flags or "avx512_bf16" in flags
 
 
-def resolve_precision(precision: str) -> str:
-    """'auto' -> 'bf16' where the CPU supports it, else 'fp32'; others unchanged."""
+def resolve_vgg_precision(precision: str) -> str:
+    """The VGG16's precision: 'auto' -> 'bf16' where the CPU computes bfloat16 natively (AMX or
+    AVX512-BF16), else 'fp32'; others unchanged. (The trainer's ``model.fused.resolve_precision``
+    has its own 'auto': bf16 where the compiled recurrence uses AMX tiles.)"""
     if precision == "auto":
         return "bf16" if cpu_supports_bf16() else "fp32"
     if precision not in PRECISIONS:
@@ -330,8 +335,6 @@ def with_precision(model, precision: str):
 
 def preprocess_frames(frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE) -> np.ndarray:
     """RGB uint8 [N, H, W, 3] -> float32 [N, 3, input_size, input_size], ImageNet-normalised."""
-    import cv2
-
     if input_size < MIN_INPUT_SIZE:
         raise ValueError(f"VGG16 input size {input_size} too small: allowed >= {MIN_INPUT_SIZE}")
     frames = np.asarray(frames)
@@ -356,8 +359,6 @@ def fc6_features(model, frames: np.ndarray, input_size: int = DEFAULT_INPUT_SIZE
     torch = _torch()
     if batch_size < 1:
         raise ValueError(f"batch size must be >= 1, got {batch_size}")
-    from collect.vision.vgg_fused import fused_forward
-
     dtype = next(model.parameters()).dtype
     out = []
     with torch.inference_mode():
@@ -484,8 +485,6 @@ class PCAAccumulator:
         mean_c = self._sum / self.n
         cov = self._covariance(mean_c)
         if self.dim > _DENSE_EIGH_MAX_DIM and n_components < self.dim - 1:
-            from scipy.sparse.linalg import eigsh
-
             # Lanczos for the top components (seconds instead of a 4096^2 eigh's ~7 s);
             # the fixed start vector keeps it deterministic.
             vals, vecs = eigsh(cov, k=n_components, which="LA",

@@ -26,7 +26,7 @@ _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def _torch():
-    import torch
+    import torch  # on demand: seconds to import, needed only where fc6 is computed
 
     return torch
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
+import cv2
 import numpy as np
 
 from collect import layout
@@ -30,6 +31,7 @@ from collect.errors import EmilFormatError
 from collect.layout import BOXES_FILE
 from collect.sample import video_file
 from collect.sample.boxes_file import read_boxes
+from collect.vision.vgg_features import fc6_features
 
 VIEWS: tuple[str, ...] = ("full", "table", "object")
 OBJECT_MARGIN = 1.6
@@ -88,8 +90,6 @@ def object_squares(boxes: np.ndarray, visible: np.ndarray, width: int,
 
 
 def _resized(frames: np.ndarray, size: int) -> np.ndarray:
-    import cv2
-
     out = np.empty((len(frames), size, size, 3), np.uint8)
     for k, f in enumerate(frames):
         interp = cv2.INTER_AREA if min(f.shape[:2]) >= size else cv2.INTER_LINEAR
@@ -125,8 +125,6 @@ def view_batches(sample_dir: Path | str, view: str, size: int,
 def sample_fc6(model, sample_dir: Path | str, settings: VisionSettings,
                batch_size: int = 32) -> np.ndarray:
     """fc6 [T, 4096] (float16, as cached) of one sample folder's right eye in ``settings.view``."""
-    from collect.vision.vgg_features import fc6_features
-
     parts = [fc6_features(model, b, settings.size, batch_size)
              for b in view_batches(sample_dir, settings.view, settings.size, batch_size)]
     if not parts:

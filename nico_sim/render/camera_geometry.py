@@ -14,9 +14,9 @@ from typing import Sequence
 import numpy as np
 
 from .._pybullet import p
+from .eyes import check_eye
 from .renderers import PIXEL_SAMPLE_OFFSET
 
-EYES = ("left", "right")
 NEAR, FAR = 0.02, 4.0  # m, the clipping planes; the eye sits just inside the head's shell, so near clears it
 
 Rect = tuple[int, int, int, int]
@@ -114,8 +114,4 @@ def eye_pose_at(robot, which: str, head_z: float, head_y: float) -> tuple[np.nda
     return p_head + r_new @ offset, r_new @ r_rel
 
 
-def check_eye(which: str) -> None:
-    """A ValueError unless ``which`` names an eye."""
-    if which not in EYES:
-        raise ValueError(f"eye {which!r}: allowed are 'left', 'right'")
 

@@ -7,7 +7,7 @@ Cameras
     robot, at a seated adult's eye height, looking at the robot and the marked spot.
     ``CameraSettings.fov_deg`` is the *horizontal* field of view (EMIL's cameras: 90 degrees);
     PyBullet's projection takes the vertical one, derived here from the aspect ratio.
-    Frames are meant to be taken every ``steps_per_frame`` physics steps (30 fps).
+    Frames are taken every ``nico_sim.rates.STEPS_PER_FRAME`` physics steps (30 fps).
     ``CameraSettings.renderer`` is one of ``RENDERERS`` (see ``nico_sim.render.renderers``).
 
 Ground truth
@@ -39,15 +39,15 @@ import numpy as np
 
 from .. import urdf_builder as ub
 from .._pybullet import p
+from ..rates import FPS
 from .backdrop import TableBackdrop
-from .camera_geometry import EYES, FAR, NEAR, CameraView, Rect, check_eye, check_rect, crop, eye_pose, eye_pose_at
+from .camera_geometry import FAR, NEAR, CameraView, Rect, check_rect, crop, eye_pose, eye_pose_at
+from .eyes import EYES, check_eye, check_image_size
 from .ground_truth import Box, OutlineCache, box_in_mask, project_silhouette
 from .renderers import LIGHT, PYBULLET_RENDERER, check_renderer_name, renderer_in_use
 
 DEFAULT_WIDTH, DEFAULT_HEIGHT = 192, 144
 EYE_FOV_DEG = 90.0
-FPS = 30.0
-MAX_SIZE = 2048
 # The caregiver sits across the table from the robot, a little beyond its far edge, eyes
 # about 1.2 m above the floor (an adult on an ordinary chair), looking at the point halfway
 # between the robot's chest and the marked spot.
@@ -67,7 +67,8 @@ TABLE_CROP_REGION = ((-0.14, 0.16), (-0.16, 0.16), (0.0, 0.10))
 
 @dataclass(frozen=True)
 class CameraSettings:
-    """Image size (pixels), renderer, horizontal field of view and frame rate of a camera.
+    """Image size (pixels), renderer and horizontal field of view of a camera (frames come at
+    ``nico_sim.rates.FPS``).
 
     ``table_crops``: the eyes' crop rectangles as (("left", (x0, y0, x1, y1)), ("right", ...)),
     half-open pixels (a mapping is accepted too); None until computed for a scene
@@ -79,7 +80,6 @@ class CameraSettings:
     height: int = DEFAULT_HEIGHT
     renderer: str = "tiny"
     fov_deg: float = EYE_FOV_DEG
-    fps: float = FPS
     shadow: bool = False
     near: float = NEAR
     far: float = FAR
@@ -88,13 +88,10 @@ class CameraSettings:
     def __post_init__(self) -> None:
         for name in ("width", "height"):
             v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 16 <= v <= MAX_SIZE or v % 2:
-                raise ValueError(f"camera {name} {v!r}: must be an even integer in [16, {MAX_SIZE}]")
+            check_image_size(f"camera {name}", int(v) if isinstance(v, np.integer) else v)
         check_renderer_name(self.renderer)
         if not (0.0 < float(self.fov_deg) < 170.0):
             raise ValueError(f"fov_deg {self.fov_deg!r}: must be a horizontal field of view in (0, 170) degrees")
-        if not (float(self.fps) > 0.0 and math.isfinite(self.fps)):
-            raise ValueError(f"fps {self.fps!r}: must be a positive number")
         if not (0.0 < self.near < self.far):
             raise ValueError(f"near {self.near!r}, far {self.far!r}: need 0 < near < far")
         if self.table_crops is not None:
@@ -122,13 +119,6 @@ class CameraSettings:
         m = p.computeProjectionMatrixFOV(self.vertical_fov_deg, self.width / self.height, self.near, self.far)
         return np.array(m, dtype=float).reshape(4, 4, order="F")
 
-    def steps_per_frame(self, time_step: float) -> int:
-        """Physics steps between two frames (1/240 s steps at 30 fps: 8)."""
-        n = 1.0 / (float(time_step) * self.fps)
-        if abs(n - round(n)) > 1e-6 or round(n) < 1:
-            raise ValueError(f"fps {self.fps} is not a whole divisor of the physics rate {1.0 / time_step:g} Hz")
-        return int(round(n))
-
     def view(self, name: str, eye, forward, up) -> CameraView:
         """The view of a camera with these settings at ``eye`` looking along ``forward``."""
         eye = np.asarray(eye, float)
@@ -147,7 +137,7 @@ class CameraSettings:
         return {
             "width": self.width, "height": self.height, "renderer": self.renderer,
             "fov_deg_horizontal": float(self.fov_deg), "fov_deg_vertical": self.vertical_fov_deg,
-            "fps": float(self.fps), "shadow": bool(self.shadow), "near": self.near, "far": self.far,
+            "fps": FPS, "shadow": bool(self.shadow), "near": self.near, "far": self.far,
             "light": {k: list(v) if isinstance(v, tuple) else v for k, v in LIGHT.items()},
             "table_crops": None if self.table_crops is None else {k: list(v) for k, v in self.table_crops},
         }

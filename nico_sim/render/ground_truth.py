@@ -197,7 +197,7 @@ def _shape_points(geom: int, dims, filename: bytes) -> np.ndarray | None:
     if geom == p.GEOM_MESH:
         name = filename.decode(errors="replace") if filename else ""
         if name and name != "unknown_file" and os.path.isfile(name):
-            import trimesh
+            import trimesh  # on demand: only a body with a mesh file needs it
 
             mesh = trimesh.load(name, force="mesh")
             return np.asarray(mesh.vertices, float) * np.asarray(dims[:3])

@@ -1,0 +1,43 @@
+"""What one sample is and how it is recorded: ``SampleJob`` (its address, trial and episode
+seed) and ``SampleSettings`` (the corpus's recording settings), both frozen and typed, built
+by the plan (``CorpusPlan.jobs``, ``CorpusPlan.sample_settings``) and handed as they are to
+every worker and to the sample writer."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from collect.vision.views import VisionSettings
+
+
+@dataclass(frozen=True)
+class SampleJob:
+    """One sample to record: its address, trial and episode seed."""
+
+    sample_number: int
+    object_name: str
+    action: str
+    trial: int
+    seed: int
+
+    @property
+    def sample_id(self) -> str:
+        return f"{self.action}/{self.sample_number}"
+
+
+@dataclass(frozen=True)
+class SampleSettings:
+    """The settings every sample of a corpus is recorded and written with.
+
+    ``corpus_seed``: the corpus's seed (meta.json records it); ``width``, ``height`` and
+    ``renderer``: the eye cameras'; ``teacher_camera``: whether the caregiver's view is
+    recorded; ``png_frames``: raw PNG frames beside the videos; ``vision``: the visual
+    features' settings of the fc6 cache (None without visual features).
+    """
+
+    corpus_seed: int
+    width: int
+    height: int
+    renderer: str
+    teacher_camera: bool
+    png_frames: bool = False
+    vision: VisionSettings | None = None
