@@ -208,7 +208,6 @@ def _write_shards(dirs: list[Path], feats, sm_key: str, folder: Path, shard_byte
 
 def dataset_card(corpus: Path, out_name: str, n_rows: int, with_vi: bool) -> str:
     """README.md of the export: loading, columns, the corpus's summary and settings, licences."""
-
     try:
         info = corpus_info(corpus)
         summary = format_info(info)

@@ -148,7 +148,6 @@ def waveform_envelope(audio: np.ndarray, bin_size: int = WAVEFORM_BIN) -> np.nda
 def spectrogram_frames(audio: np.ndarray, sample_rate: int) -> tuple[np.ndarray, np.ndarray]:
     """The spectrogram stream: (start seconds [K], uint8 images [K, SPEC_MELS, window]) where
     image k shows the SPEC_WINDOW_S seconds before its time, low frequencies at the bottom."""
-
     hop = int(round(SPEC_HOP_S * sample_rate))
     mel = librosa.feature.melspectrogram(y=mono(audio), sr=sample_rate, n_fft=4 * hop, hop_length=hop,
                                          n_mels=SPEC_MELS)

@@ -318,7 +318,6 @@ def run_corpus(plan: CorpusPlan, quiet: bool = False, engine: str = "local",
 
 def _lock(corpus: Path):
     """Hold <corpus>/.collect/run.lock for the run (one run per corpus at a time)."""
-
     state_path(corpus).mkdir(parents=True, exist_ok=True)
     fh = open(state_path(corpus, RUN_LOCK), "a")  # not "w": a refused run changes nothing
     try:
