@@ -82,6 +82,7 @@ def grouped_folds(actions: np.ndarray, object_names: np.ndarray,
 def probe_features(features: np.ndarray, labels: np.ndarray,
                    folds: list[tuple[np.ndarray, np.ndarray]], seed: int = 0) -> tuple[float, float]:
     """Pooled test accuracy of a linear classifier over ``folds``, and its chance level."""
+    # scikit-learn on demand: only `model probe` needs it, and it takes a second or more to import
     from sklearn.linear_model import LogisticRegression
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler

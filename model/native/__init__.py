@@ -18,6 +18,8 @@ import sys
 import warnings
 from pathlib import Path
 
+import torch
+
 _SOURCES = (Path(__file__).with_name("recurrence.cpp"), Path(__file__).with_name("inputs.cpp"))
 _HEADERS = (Path(__file__).with_name("tiles_avx512.h"), Path(__file__).with_name("tiles_amx.h"))
 _state: dict = {}
@@ -34,8 +36,6 @@ def _cpu_flags() -> str:
 
 
 def _build_dir() -> Path:
-    import torch
-
     root = Path(os.environ.get("NICO_EXTENSIONS_DIR",
                                Path.home() / ".cache" / "nico_emil_sim" / "extensions"))
     source = hashlib.sha1(b"".join(p.read_bytes() for p in (*_SOURCES, *_HEADERS))).hexdigest()
@@ -49,7 +49,7 @@ def load():
         return _state["module"]
     module = None
     try:
-        from torch.utils import cpp_extension
+        from torch.utils import cpp_extension  # on demand: only a first use builds (it loads setuptools)
 
         bin_dir = str(Path(sys.executable).parent)  # a venv's ninja, where pip put one
         if bin_dir not in os.environ.get("PATH", "").split(os.pathsep):
