@@ -1,11 +1,11 @@
 """A small recorded corpus is pinned file by file: same seed, same corpus bytes.
 
-Moving the corpus writer around (issue #13: one writer, one atomic-file helper, one layout
-module, the finishing steps in one place) must not change a corpus. This records the
+Reorganising the corpus code (the writer, the atomic-file helper, the layout, the finishing
+steps, the packages) must not change a corpus. This records the
 ``tiny_corpus`` of ``conftest.TINY_CORPUS_ARGS`` (2 samples at 48x36 with the teacher camera,
 visual features, the database, the fc6 cache, the PCA and both packed sets) and compares a
-digest of every file with ``tests/data/corpus_identity.json``, written by the code of commit
-280755b, before the move.
+digest of every file with the reference ``tests/data/corpus_identity.json`` (written at
+commit 280755b).
 
 What is normalised, and why (nothing else is):
 

@@ -2,7 +2,7 @@
 
 Speed-ups of the recording path (contacts, boxes, IK, motor reads, frame buffers) must not
 change a sample. This records one short episode at a low resolution and compares it with
-``tests/data/recording_identity.npz``, written by the code before those speed-ups. Arrays
+the reference ``tests/data/recording_identity.npz``. Arrays
 are stored as they are (motors, touch, object track, boxes, trajectory); audio and frames
 as digests (per frame, so a failure names the first frame that differs).
 

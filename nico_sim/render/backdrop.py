@@ -22,7 +22,8 @@ flat objects lying on the table, 2, 20 and 204 of their 1800, 1830 and 1578 fram
 A corpus then holds the pixels it held before, but for TinyRenderer's own noise: it keeps
 some state between calls (the same view rendered twice in a row differs in 3-4 pixels per
 500 frames by one colour step), and a frame drawn again changes what later frames inherit,
-so samples with redrawn frames may differ from the old code's in a few pixels by one step.
+so a sample with redrawn frames may differ in a few pixels by one step from the same
+sample drawn with the table shown in every frame.
 Frames, boxes and segmentation of a sample without redraws are identical
 (tests/test_backdrop.py, tests/test_recording_identity.py).
 
