@@ -13,6 +13,7 @@ from collect.corpus import sample_db
 from collect.corpus import verify as vf
 from collect.plan.corpus_plan import PlanError
 from collect.sample import features_file, sample_manifest, sim_clock, synced_csv, video_file, wav_file
+from collect.sample.checks import RULES
 
 N = 105  # frames: above EMIL's minimum of 100
 LEAD_S = 0.4  # the audio starts 0.4 s before the video
@@ -83,7 +84,7 @@ def test_a_valid_sample_and_corpus_pass(tmp_path):
 def test_every_rule_is_documented():
     assert {"min_frames", "camera_csv_rows", "camera_pair", "wav_length", "current_range",
             "position_range", "arm_jump", "stream_alignment", "label", "phonemes",
-            "checksum"} <= set(vf.RULES)
+            "checksum"} <= set(RULES)
     f = vf.Failure("lift/0", "arm_jump", "moved")
     assert str(f) == "lift/0: arm_jump: moved"
 

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from collect.errors import EmilFormatError
+from collect.layout import VISION_PCA_FILE
 from collect.sample import features_file, sample_manifest, video_file
 from collect.vision import vgg_features as vf
 
@@ -318,7 +319,7 @@ def test_pca_rejects_impossible_requests():
 def test_pca_is_saved_with_the_corpus_and_loads_back(tmp_path):
     x, _ = low_rank_data()
     pca = vf.fit_pca(x, 3)
-    path = vf.save_pca(tmp_path / vf.VISION_PCA_FILE, pca, "random:seed=0", 64)
+    path = vf.save_pca(tmp_path / VISION_PCA_FILE, pca, "random:seed=0", 64)
     stored = vf.load_pca(path)
     assert (stored.weights, stored.input_size, stored.pca.n_samples) == ("random:seed=0", 64, 300)
     np.testing.assert_array_equal(stored.pca.transform(x[:5]), pca.transform(x[:5]))
@@ -342,7 +343,7 @@ def test_corpus_vision_step_fits_pca_and_extends_every_sample(tmp_path, model):
     dirs = [write_tiny_sample(tmp_path, i, 12, i) for i in range(2)]
     vision = VisionSettings("random:seed=0", "full", SIZE, "fp32")
     vision_step(tmp_path, lambda: model, vision)
-    stored = vf.load_pca(tmp_path / vf.VISION_PCA_FILE)
+    stored = vf.load_pca(tmp_path / VISION_PCA_FILE)
     assert stored.pca.components.shape == (vf.VI_DIM, vf.FC6_DIM)
     assert (stored.weights, stored.input_size) == ("random:seed=0", SIZE)
     for d in dirs:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from collect.layout import fc6_cache_path, list_sample_dirs
+from collect.layout import VISION_PCA_FILE, fc6_cache_path, list_sample_dirs
 from collect.plan.vision_feed import FC6Feed, folder_key
 from collect.vision import vgg_features as vf
 from collect.vision.views import VisionSettings
@@ -88,6 +88,6 @@ def test_vision_step_from_a_feed_writes_the_same_corpus(tmp_path):
         feed.offer(*key)
     assert len(feed.fed) == 4
     vision_step(fed, lambda: model, VISION, feed=feed)
-    assert (plain / vf.VISION_PCA_FILE).read_bytes() == (fed / vf.VISION_PCA_FILE).read_bytes()
+    assert (plain / VISION_PCA_FILE).read_bytes() == (fed / VISION_PCA_FILE).read_bytes()
     for a, b in zip(list_sample_dirs(plain), list_sample_dirs(fed)):
         assert read_features(a)["vi"].tobytes() == read_features(b)["vi"].tobytes()

@@ -5,7 +5,7 @@ then the corpus rules: the database rows and the sample folders match one to one
 temporary files or folders of dead writers; samples with ``vi`` come with a vision_pca.npz
 of the right shape; ``manifest.json`` exists (the run finished) and its checksums match the
 sample manifests and the corpus files; the packed sets load (``packed.load_packed``) and
-hold exactly the corpus's samples (the teacher set 12 pairs each). RULES names them all.
+hold exactly the corpus's samples (the teacher set 12 pairs each). ``collect.sample.checks.RULES`` names them all.
 
 A folder that is no corpus at all is bad input, not a failing corpus
 (``corpus.check_corpus_dir`` raises PlanError: exit 2, not 1).
@@ -22,7 +22,7 @@ from collect.language import TEACHER_VARIANTS_PER_SAMPLE
 from collect.layout import DB_FILE, FEATURES_FILE, VISION_PCA_FILE, db_path, list_sample_dirs, packed_path
 from collect.packed import CorpusError, load_packed
 from collect.plan.corpus_plan import check_corpus_dir, read_settings
-from collect.sample.checks import RULES, Failure, _Collector, verify_sample  # noqa: F401 (RULES: re-exported)
+from collect.sample.checks import Failure, _Collector, verify_sample
 from collect.sample.features_file import read_features
 from collect.sample.sample_manifest import read_manifest
 from collect.vision.vgg_features import FC6_DIM, VI_DIM, load_pca

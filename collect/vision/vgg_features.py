@@ -42,7 +42,6 @@ from scipy.linalg.blas import dsyrk
 from scipy.sparse.linalg import eigsh
 
 from collect.errors import EmilFormatError
-from collect.layout import VISION_PCA_FILE  # noqa: F401 (VISION_PCA_FILE: re-exported)
 from collect.sample.features_file import write_npz
 from collect.sample.sample_manifest import sha256_file
 from collect.vision.vgg_fused import fused_forward
