@@ -18,6 +18,7 @@ result, never retried (``retry_exceptions=False``), so the caller reports it onc
 from __future__ import annotations
 
 import os
+import socket
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -25,6 +26,7 @@ from pathlib import Path
 ENGINES: tuple[str, ...] = ("local", "ray")
 RAY_MISSING = "--engine ray needs Ray, an optional extra: pip install -e '.[ray]'"
 MAX_RETRIES = 3  # worker deaths a task survives
+CONNECT_TIMEOUT_S = 5.0  # an address whose port does not answer within this is unreachable
 
 
 class RayUnavailable(RuntimeError):
@@ -55,9 +57,29 @@ def engine_error(engine: str, address: str | None) -> str | None:
     if engine == "ray":
         try:
             check_available()
+            if address:
+                check_reachable(address)
         except RayUnavailable as exc:
             return str(exc)
     return None
+
+
+def check_reachable(address: str) -> None:
+    """Raise RayUnavailable at once when ``address`` (``HOST:PORT`` or ``ray://HOST:PORT``)
+    does not accept a TCP connection within CONNECT_TIMEOUT_S; ``ray.init`` itself would
+    retry for minutes. ``auto`` is left to Ray (it finds a local cluster or says none runs)."""
+    text = address.removeprefix("ray://")
+    if text == "auto":
+        return
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise RayUnavailable(f"--ray-address {address}: expected HOST:PORT, ray://HOST:PORT or auto")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        raise RayUnavailable(f"--ray-address {address}: nothing answers there "
+                             f"({exc.strerror or type(exc).__name__})") from None
 
 
 @contextmanager
@@ -68,6 +90,8 @@ def cluster(address: str | None, num_cpus: int) -> Iterator[object]:
     if ray.is_initialized():
         yield ray
         return
+    if address:
+        check_reachable(address)
     env = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS") or str(os.cpu_count() or 1)}
     options = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
     try:

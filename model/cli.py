@@ -301,12 +301,12 @@ def run(args: argparse.Namespace) -> int:
         return 0
     from model.experiments import run_generalisation, run_table1, run_table2
 
-    base = _table_config(args)
     if args.jobs < 1:
         raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
-    problem = engine_error(args.engine, args.ray_address)
+    problem = engine_error(args.engine, args.ray_address)  # before anything is built or trained
     if problem:
         raise ModelError(problem)
+    base = _table_config(args)
     out = Path(args.out) if args.out else Path("runs") / args.command
     engine = {"engine": args.engine, "ray_address": args.ray_address}
     if args.command == "generalisation":
