@@ -11,10 +11,13 @@ Prints, all measured in this run on this machine:
   units over P + 1);
 - the plain loop with a torch.compile'd cell (compile time and per-batch time, or why not);
 - ensemble (10 members as one batched recurrence) versus sequential throughput;
+- the CPU (model, vector extensions: avx2, fma, avx512f, amx) and the path each figure took;
 - the 10-member batch with the Python loop (impl fused), the compiled loop with ATen's batched
-  products, the compiled loop with its own AVX-512 kernels over the rows still
-  running (the default), and ``--precision bf16`` with ATen's bfloat16 products
-  and with AMX tile products over the running rows, timed in turn in the same run; sequence
+  products, the compiled loop with its own tiled kernels (AVX-512, or AVX2 and FMA) over the
+  rows still running (the default), and ``--precision bf16`` with ATen's bfloat16 products
+  and with AMX tile products over the running rows, timed in turn in the same run with a
+  bare batched-matmul floor (torch.bmm of the encoders' products: per step and encoder y @ V,
+  g @ V^T and y^T g over the 10 members), every figure also as a ratio to that floor; sequence
   lengths as in the default corpus (68-100 % of T);
 - the 10-split epoch and the projected wall time of the Table 1 protocol (3 models x 10
   splits, phonetic), in float32 and in bf16 (the bf16 batch scaled to the best thread count
@@ -22,14 +25,21 @@ Prints, all measured in this run on this machine:
 
 Single-model figures use one thread (a small recurrence does not scale across threads and
 spin-waits on a busy core); the ensemble is measured on one thread and on ``--threads``
-(default: torch's, i.e. all cores). Run: ``python bench/bench_model.py [--quick] [--no-compile]``.
+(default: torch's, i.e. all cores). Run: ``python bench/bench_model.py [--quick] [--no-compile]
+[--ensemble-only]``. ATen's and oneDNN's instruction sets are capped from the environment
+(``ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2``): run it once with and once without them
+to set capped and uncapped figures side by side (the compiled recurrence's own kernels follow
+the CPU the extension was built for, not these variables).
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
+import platform
 import statistics
 import time
+from pathlib import Path
 
 import torch
 from torch import nn
@@ -64,6 +74,45 @@ def interleaved(*functions, repeats: int) -> list[float]:
             fn()
             out.append(time.perf_counter() - tic)
     return [statistics.median(t) for t in times]
+
+
+def cpu_summary() -> str:
+    """The CPU model, its vector extensions of interest and the ISA caps in effect."""
+    model, flags = platform.processor() or platform.machine(), set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name":
+                model = value.strip()
+            elif key.strip() == "flags":
+                flags = set(value.split())
+                break
+    except OSError:
+        pass
+    have = [f for f in ("avx2", "fma", "avx512f", "amx_tile", "amx_bf16") if f in flags]
+    caps = ", ".join(f"{k}={os.environ[k]}" for k in ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA")
+                     if k in os.environ) or "none"
+    return (f"CPU {model}; extensions {' '.join(have) or 'none of avx2/fma/avx512f/amx'}; ATen "
+            f"capability {torch.backends.cpu.get_cpu_capability()}; ISA caps from the environment: {caps}")
+
+
+def bmm_floor(members: int, steps: int):
+    """A run of the bare batched products of the encoders' recurrences, fwd+bwd: per step and
+    encoder (H = its units) y @ V and g @ V^T ([E, B, H] x [E, H, H]) and y^T g ([E, H, B] x
+    [E, B, H]), into preallocated outputs."""
+    shapes = [d + 40 + 23 for d in DIMS.values()]
+    ops = []
+    for H in shapes:
+        y, V, w = torch.randn(members, B, H), torch.randn(members, H, H), torch.empty(members, H, H)
+        ops.append((y, V, torch.empty(members, B, H), torch.empty(members, B, H), w, y.transpose(1, 2)))
+
+    def run():
+        for _ in range(steps):
+            for y, V, z, g, w, yt in ops:
+                torch.bmm(y, V, out=z)
+                torch.bmm(z, V, out=g)
+                torch.bmm(yt, g, out=w)
+    return run
 
 
 def make_batch(members: int, steps: int, seed: int = 0):
@@ -173,6 +222,8 @@ def main() -> None:
     parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile probe")
     parser.add_argument("--members", type=int, default=10, help="ensemble size (default 10)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument("--ensemble-only", action="store_true",
+                        help="only the 10-member paths in float32 against the matmul floor (minutes)")
     args = parser.parse_args()
     threads = args.threads or torch.get_num_threads()
     torch.set_num_threads(1)  # single-model figures: one thread (small ops do not scale)
@@ -181,12 +232,22 @@ def main() -> None:
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, single-model figures on 1 thread, ensemble also on "
           f"{threads}; batch {B}, T {T}, P {P}")
+    print(cpu_summary())
+    native_module = fused_recurrence.native.load() if fused_recurrence.native_available() else None
+    isa = native_module.tiled_isa() if native_module else ""
+    has_amx = bool(native_module and native_module.has_amx())
+    print(f"compiled recurrence: {'built' if native_module else 'not available'}; tiled float32 kernels: "
+          f"{isa or 'none for this CPU (the tiled figure is ATen again)'}; AMX tile products: "
+          f"{'yes' if has_amx else 'no'}")
+    config = ModelConfig(variant="amtrnn")  # impl native: the compiled loop (model/native)
+    if args.ensemble_only:
+        ensemble_paths(config, args.members, repeats + 2, isa)
+        return
 
     naive_us, rnn_us = floors(repeats, 200)
     print(f"floor: naive 79-unit CTRNN loop fwd+bwd {naive_us:.0f} us/step "
           f"(DESIGN.md: ~130); torch.nn.RNN(79) {rnn_us:.0f} us/step (DESIGN.md: ~90)")
 
-    config = ModelConfig(variant="amtrnn")  # impl native: the compiled loop (model/native)
     single = GroundingModel(config, [0])
     s1, l1, t1 = make_batch(1, T)
     fused = timed(fused_step(single, s1, l1, t1), repeats)
@@ -232,20 +293,20 @@ def main() -> None:
             step()
         return run
 
-    old, aten, new, aten_bf16, low = interleaved(
+    old, aten, new, aten_bf16, low, floor = interleaved(
         fused_step(python_loop, se, le, te), tiled(False, fused_step(ensemble, se, le, te)),
         tiled(True, fused_step(ensemble, se, le, te)), tiled(False, fused_step(bf16, se, le, te)),
-        tiled(True, fused_step(bf16, se, le, te)), repeats=repeats + 2)
+        tiled(True, fused_step(bf16, se, le, te)), bmm_floor(E, T), repeats=repeats + 2)
     fused_recurrence.NATIVE_TILED = True
-    compiled = fused_recurrence.native.load() if fused_recurrence.native_available() else None
-    has_tiled, has_amx = bool(compiled and compiled.has_tiled()), bool(compiled and compiled.has_amx())
-    print(f"ensemble of {E} members, 1 thread, interleaved, lengths {int(le.min())}-{T}: Python loop "
-          f"(impl fused) {old:.3f} s; compiled with ATen's products {aten:.3f} s "
-          f"-> {old / aten:.2f}x; compiled, tiled AVX-512 kernels over the running rows (default"
-          f"{'' if has_tiled else '; not compiled on this CPU'}) {new:.3f} s -> {old / new:.2f}x")
-    print(f"  --precision bf16: ATen's bfloat16 products over all rows {aten_bf16:.3f} s -> "
-          f"{old / aten_bf16:.2f}x; AMX tile products over the running rows"
-          f"{'' if has_amx else ' (no AMX here: ATen again)'} {low:.3f} s -> {old / low:.2f}x (target >= 2x)")
+    print(f"ensemble of {E} members, 1 thread, interleaved, lengths {int(le.min())}-{T}; bare bmm floor "
+          f"(encoders' products, all rows) {floor:.3f} s: Python loop (impl fused) {old:.3f} s "
+          f"({old / floor:.2f}x the floor); compiled with ATen's products {aten:.3f} s ({aten / floor:.2f}x) "
+          f"-> {old / aten:.2f}x; compiled, tiled {isa or 'none: ATen again'} kernels over the running "
+          f"rows (default) {new:.3f} s ({new / floor:.2f}x) -> {old / new:.2f}x")
+    print(f"  --precision bf16: ATen's bfloat16 products over all rows {aten_bf16:.3f} s "
+          f"({aten_bf16 / floor:.2f}x the floor) -> {old / aten_bf16:.2f}x; AMX tile products over the "
+          f"running rows{'' if has_amx else ' (no AMX here: ATen again)'} {low:.3f} s ({low / floor:.2f}x) "
+          f"-> {old / low:.2f}x (target >= 2x)")
     best, best_threads = ens1, 1
     if threads > 1:
         torch.set_num_threads(threads)
@@ -268,6 +329,34 @@ def main() -> None:
             hours = 3 * epochs * epoch / 3600
             print(f"  {name}: projected Table 1 (3 models x 10 splits, phonetic, 240 pairs, T={T}), {epochs} "
                   f"epochs without early stopping: {hours:.2f} h ({best_threads} thread(s))")
+
+
+def ensemble_paths(config: ModelConfig, E: int, repeats: int, isa: str) -> None:
+    """The 10-member batch in float32 on each path, interleaved with the bare matmul floor."""
+    torch.set_num_threads(1)
+    ensemble = GroundingModel(config, list(range(E)))
+    python_loop = GroundingModel(dataclasses.replace(config, impl="fused"), list(range(E)))
+    se, le, te = make_batch(E, T)
+
+    def tiled(flag: bool, step):
+        def run():
+            fused_recurrence.NATIVE_TILED = flag
+            step()
+        return run
+
+    old, aten, new, floor = interleaved(
+        fused_step(python_loop, se, le, te), tiled(False, fused_step(ensemble, se, le, te)),
+        tiled(True, fused_step(ensemble, se, le, te)), bmm_floor(E, T), repeats=repeats)
+    fused_recurrence.NATIVE_TILED = True
+    print(f"ensemble of {E} members, 1 thread, float32, interleaved, medians of {repeats}, lengths "
+          f"{int(le.min())}-{T}; bare bmm floor (encoders' products, all rows) {floor:.3f} s:")
+    for name, seconds in (("Python loop (impl fused)", old), ("compiled, ATen's products", aten),
+                          (f"compiled, tiled {isa or 'none: ATen again'} kernels over the running rows", new)):
+        print(f"  {name}: {seconds:.3f} s -> {seconds / floor:.2f}x the floor, "
+              f"{old / seconds:.2f}x faster than the Python loop")
+    with torch.no_grad():
+        forward_only = timed(lambda: ensemble(se, le, P), 1)
+    print(f"  the 10-split epoch on the default path: {epoch_seconds(new, forward_only):.2f} s")
 
 
 def epoch_seconds(batch_s: float, forward_only_s: float, n_train: int = 180, n_val: int = 30) -> float:

@@ -18,8 +18,8 @@ computed once per forward.
 
 ``impl="native"`` (the models' default) runs the same loops compiled
 (``model/native/recurrence.cpp``, built on first use; see ``model.native``). In float32 on a
-CPU with AVX-512 (``NATIVE_TILED``) its products are register-tiled kernels of its own over
-the rows whose sequence is still running (the states kept in slots ordered by each row's
+CPU with AVX-512, or AVX2 and FMA (``NATIVE_TILED``), its products are register-tiled kernels
+of its own over the rows whose sequence is still running (the states kept in slots ordered by each row's
 last step, so that the gathered output maps rows to slots), with the element-wise step in
 their epilogue; otherwise per step one ATen batched product and one pass over the states in
 each direction, and the weight gradient as one product per 16 steps. Where it cannot be built, it falls back to ``impl="fused"``, the
@@ -42,8 +42,8 @@ PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 # what a command line may ask for: "auto" is bf16 where those products run on AMX tiles
 PRECISION_CHOICES: tuple[str, ...] = ("auto",) + PRECISIONS
 NATIVE_CHUNK = 16  # steps per weight-gradient product in the compiled backward (1: every step)
-# float32 in the compiled loops: register-tiled AVX-512 products over the rows still running, the
-# step's element-wise work in their epilogue (False: ATen's batched products)
+# float32 in the compiled loops: register-tiled AVX-512 or AVX2 products over the rows still
+# running, the step's element-wise work in their epilogue (False: ATen's batched products)
 NATIVE_TILED = True
 _CHUNK = 64  # steps of 1 - y^2 computed at a time in the backward (stays in cache)
 

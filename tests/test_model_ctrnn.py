@@ -7,6 +7,7 @@ import torch
 import model.fused as fused
 from model.ctrnn import CTRNNStack, adjacent_mask, timescales
 from model.fused import recurrence
+from model.native import _cpu_flags as native_cpu_flags
 
 SIZES = (3, 5, 4)
 
@@ -121,6 +122,15 @@ def test_the_compiled_recurrence_builds_here():
     assert fused.native_available(), fused.native.build_error()
 
 
+def test_the_tiled_kernels_are_built_for_this_cpu():
+    # the float32 tiled tier follows the CPU: AVX-512F, else AVX2 with FMA, else none (ATen);
+    # so the tests with tiled=True below run the tier this CPU has
+    flags = set(native_cpu_flags().split())
+    want = "avx512" if "avx512f" in flags else "avx2" if {"avx2", "fma"} <= flags else ""
+    module = fused.native.load()
+    assert module.tiled_isa() == want and module.has_tiled() == bool(want)
+
+
 @pytest.mark.parametrize("impl", ["fused", "native"])
 @pytest.mark.parametrize("steps", [1, 17, 150])  # 150 crosses the backward's chunks (64; native 16)
 @pytest.mark.parametrize("with_last", [False, True])
@@ -175,9 +185,10 @@ def test_without_a_compiler_native_falls_back_to_the_python_loop(monkeypatch):
 
 @pytest.mark.parametrize("tiled", [True, False])
 @pytest.mark.parametrize("shape", [(40, 3, 7, 82, 19, True), (30, 2, 30, 147, 0, False),
-                                   (33, 4, 13, 20, 3, True), (9, 2, 3, 5, 2, False), (25, 5, 30, 82, 16, True)])
+                                   (33, 4, 13, 20, 3, True), (9, 2, 3, 5, 2, False), (25, 5, 30, 82, 16, True),
+                                   (20, 2, 30, 76, 13, True), (12, 2, 5, 16, 8, True)])
 def test_float32_compiled_recurrence_matches_float64(tiled, shape, monkeypatch):
-    # the compiled loops in float32 (tiled: the AVX-512 kernels over the rows still running, the
+    # the compiled loops in float32 (tiled: the AVX-512 or AVX2 kernels over the rows still running, the
     # states held in slots ordered by each row's last step), against the float64 reference;
     # rows ending at different steps check that the rows skipped had no gradient to carry
     monkeypatch.setattr(fused, "NATIVE_TILED", tiled)

@@ -1,6 +1,6 @@
-"""The fused recurrence compiled: ``model/native/recurrence.cpp`` with its AVX-512 and AMX tiers
-(``tiles_avx512.h``, ``tiles_amx.h``; see README.md beside this file) and the encoder input
-block, ``inputs.cpp``, as a torch C++ extension.
+"""The fused recurrence compiled: ``model/native/recurrence.cpp`` with its AVX-512, AVX2 and AMX
+tiers (``tiles_avx512.h``, ``tiles_avx2.h``, ``tiles_amx.h``; see README.md beside this file)
+and the encoder input block, ``inputs.cpp``, as a torch C++ extension.
 
 Built on first use with the machine's C++ compiler (torch.utils.cpp_extension, ninja) into
 ``$NICO_EXTENSIONS_DIR`` (default ``~/.cache/nico_emil_sim/extensions``), in a folder named
@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 _SOURCES = (Path(__file__).with_name("recurrence.cpp"), Path(__file__).with_name("inputs.cpp"))
-_HEADERS = (Path(__file__).with_name("tiles_avx512.h"), Path(__file__).with_name("tiles_amx.h"))
+_HEADERS = tuple(Path(__file__).with_name(name) for name in ("tiles_avx512.h", "tiles_avx2.h", "tiles_amx.h"))
 _state: dict = {}
 
 

@@ -10,8 +10,8 @@
 // gradient is one product [H, chunk*B] x [chunk*B, H] per network instead of one per step with
 // a contraction of only B.
 //
-// In float32 on a CPU with AVX-512 (namespace fast, the default) the products are this file's
-// own register-tiled kernels instead, computing only the rows whose sequence is still running,
+// In float32 on a CPU with AVX-512, or AVX2 and FMA (namespace fast, the default) the products
+// are this file's own register-tiled kernels instead, computing only the rows whose sequence is still running,
 // with the element-wise step (and the forward's tanh) in their epilogue. With bfloat16
 // products (--precision bf16) on a CPU with AMX-BF16 the same loops take y @ V, g @ V^T and the
 // weight gradient as tile products (namespace fast::amx: bfloat16 operands, float32 sums). The
@@ -25,7 +25,8 @@
 #include <type_traits>
 #include <vector>
 
-#if defined(__AVX512F__)
+#if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
+#define NICO_TILED 1  // the float32 tiled kernels: tiles_avx512.h, else tiles_avx2.h
 #include <immintrin.h>
 #endif
 #if defined(__AMX_TILE__) && defined(__AMX_BF16__) && defined(__AVX512BF16__)
@@ -221,12 +222,65 @@ void backward_loop(const at::Tensor& go, const at::Tensor& xc, const at::Tensor&
 }
 
 
+#if defined(NICO_TILED)
+namespace fast {  // shared by the tiled tiers
+
+// The rows of every network in slots ordered by their last step, latest first: the states are
+// kept slot by slot ([T, K, B, H] with slot i of network k holding row rows(k)[i]), so that the
+// rows still running at step t are the first running(k, t) slots, one contiguous block.
+struct Slots {
+  std::vector<int64_t> order;  // [K, B]: the row in each slot
+  std::vector<int64_t> last;   // [K, B]: each slot's last step; empty: all rows run all steps
+  int64_t K, B;
+  Slots(const at::Tensor& last_c, bool all_states, int64_t K_, int64_t B_) : K(K_), B(B_) {
+    order.resize(K * B);
+    for (int64_t k = 0; k < K; ++k)
+      for (int64_t b = 0; b < B; ++b) order[k * B + b] = b;
+    if (all_states) return;
+    const int64_t* lp = last_c.data_ptr<int64_t>();
+    last.resize(K * B);
+    for (int64_t k = 0; k < K; ++k) {
+      int64_t* o = order.data() + k * B;
+      std::stable_sort(o, o + B, [&](int64_t i, int64_t j) { return lp[k * B + i] > lp[k * B + j]; });
+      for (int64_t i = 0; i < B; ++i) last[k * B + i] = lp[k * B + o[i]];
+    }
+  }
+  const int64_t* rows(int64_t k) const { return order.data() + k * B; }
+  int64_t running(int64_t k, int64_t t) const {  // slots whose last step is >= t
+    if (last.empty()) return B;
+    const int64_t* l = last.data() + k * B;
+    int64_t n = 0;
+    while (n < B && l[n] >= t) ++n;
+    return n;
+  }
+  // [K, B] int64: the slot of each row
+  at::Tensor slot_of_rows() const {
+    auto out = at::empty({K, B}, at::kLong);
+    int64_t* p = out.data_ptr<int64_t>();
+    for (int64_t k = 0; k < K; ++k)
+      for (int64_t i = 0; i < B; ++i) p[k * B + order[k * B + i]] = i;
+    return out;
+  }
+  // dst slot i of network k = src row rows(k)[i] (to_rows: the other way), [K, B, H] slabs
+  void permute(float* dst, const float* src, int64_t H, bool to_rows) const {
+    for (int64_t k = 0; k < K; ++k)
+      for (int64_t i = 0; i < B; ++i) {
+        const int64_t s = (k * B + i) * H, r = (k * B + order[k * B + i]) * H;
+        std::copy_n(src + (to_rows ? s : r), H, dst + (to_rows ? r : s));
+      }
+  }
+};
+
+}  // namespace fast
+#endif
+
 #include "tiles_avx512.h"  // the AVX-512 tier (and, inside it, the AMX tier)
+#include "tiles_avx2.h"  // the AVX2 tier (where AVX-512F is not targeted)
 
 
 }  // namespace
 
-#if defined(__AVX512F__)
+#if defined(NICO_TILED)
 // whether --precision bf16 runs on the tiled path (tile products where the CPU has AMX-BF16
 // and Linux lends the tile state); else it keeps the ATen loops
 bool amx_ready() {
@@ -255,7 +309,7 @@ at::Tensor forward(const at::Tensor& x, const at::Tensor& cx, const at::Tensor& 
   TORCH_CHECK(Z.is_contiguous() && Y.is_contiguous() && Z.size(0) == T && Y.size(0) == T + 1,
               "Z and Y must be contiguous [T, K, B, H] and [T + 1, K, B, H]");
   TORCH_CHECK(!bf16 || z0.scalar_type() == at::kFloat, "bf16 products need float32 states");
-#if defined(__AVX512F__)
+#if defined(NICO_TILED)
   if (on_fast_path(tiled, z0, bf16)) {
     const bool all_states = last.numel() == 0;
     fast::Slots sl(all_states ? last : last.to(at::kLong).contiguous(), all_states, K, B);
@@ -314,13 +368,13 @@ std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x
   const int64_t chunk = std::max<int64_t>(1, std::min<int64_t>(chunk_steps, T));
   TORCH_CHECK(!bf16 || z0.scalar_type() == at::kFloat, "bf16 products need float32 states");
   at::Tensor Vtb;
-#if defined(__AVX512F__)
+#if defined(NICO_TILED)
   const bool fast_path = on_fast_path(tiled, z0, bf16);
 #else
   const bool fast_path = false;
 #endif
   if (bf16 && !fast_path) Vtb = Vt.to(at::kBFloat16);
-#if defined(__AVX512F__)
+#if defined(NICO_TILED)
   std::optional<fast::Slots> slots;  // the tiled path: g and Y[0] end in slot order
   if (fast_path) {
     nxt.zero_();
@@ -340,7 +394,7 @@ std::vector<at::Tensor> backward(const at::Tensor& grad_out, const at::Tensor& x
   // z_0 enters z_1 through the leak and through tanh(z_0) @ V
   auto y0 = Y[0];
   auto grad_z0 = ac.unsqueeze(1) * g + (1 - y0 * y0) * at::bmm(g, Vt);
-#if defined(__AVX512F__)
+#if defined(NICO_TILED)
   if (slots) {  // back from slots to rows
     auto rows = at::empty_like(grad_z0);
     slots->permute(rows.data_ptr<float>(), grad_z0.data_ptr<float>(), H, true);
@@ -359,10 +413,19 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("forward", &forward, "fused CTRNN recurrence, forward");
   m.def("backward", &backward, "fused CTRNN recurrence, backward (BPTT)");
 #if defined(__AVX512F__)
-  m.def("has_tiled", [] { return true; }, "whether the float32 AVX-512 kernels were compiled");
+  const char* isa = "avx512";
+#elif defined(NICO_TILED)
+  const char* isa = "avx2";
+#else
+  const char* isa = "";
+#endif
+  m.def("tiled_isa", [isa] { return std::string(isa); },
+        "the float32 tiled kernels' instruction set: avx512, avx2, or empty where none were compiled");
+#if defined(NICO_TILED)
+  m.def("has_tiled", [] { return true; }, "whether the float32 tiled kernels (AVX-512 or AVX2) were compiled");
   m.def("has_amx", &amx_ready, "whether --precision bf16 takes its products on AMX tiles");
 #else
   m.def("has_amx", [] { return false; }, "whether --precision bf16 takes its products on AMX tiles");
-  m.def("has_tiled", [] { return false; }, "whether the float32 AVX-512 kernels were compiled");
+  m.def("has_tiled", [] { return false; }, "whether the float32 tiled kernels (AVX-512 or AVX2) were compiled");
 #endif
 }

@@ -188,52 +188,6 @@ struct Products {
   }
 };
 
-// The rows of every network in slots ordered by their last step, latest first: the states are
-// kept slot by slot ([T, K, B, H] with slot i of network k holding row rows(k)[i]), so that the
-// rows still running at step t are the first running(k, t) slots, one contiguous block.
-struct Slots {
-  std::vector<int64_t> order;  // [K, B]: the row in each slot
-  std::vector<int64_t> last;   // [K, B]: each slot's last step; empty: all rows run all steps
-  int64_t K, B;
-  Slots(const at::Tensor& last_c, bool all_states, int64_t K_, int64_t B_) : K(K_), B(B_) {
-    order.resize(K * B);
-    for (int64_t k = 0; k < K; ++k)
-      for (int64_t b = 0; b < B; ++b) order[k * B + b] = b;
-    if (all_states) return;
-    const int64_t* lp = last_c.data_ptr<int64_t>();
-    last.resize(K * B);
-    for (int64_t k = 0; k < K; ++k) {
-      int64_t* o = order.data() + k * B;
-      std::stable_sort(o, o + B, [&](int64_t i, int64_t j) { return lp[k * B + i] > lp[k * B + j]; });
-      for (int64_t i = 0; i < B; ++i) last[k * B + i] = lp[k * B + o[i]];
-    }
-  }
-  const int64_t* rows(int64_t k) const { return order.data() + k * B; }
-  int64_t running(int64_t k, int64_t t) const {  // slots whose last step is >= t
-    if (last.empty()) return B;
-    const int64_t* l = last.data() + k * B;
-    int64_t n = 0;
-    while (n < B && l[n] >= t) ++n;
-    return n;
-  }
-  // [K, B] int64: the slot of each row
-  at::Tensor slot_of_rows() const {
-    auto out = at::empty({K, B}, at::kLong);
-    int64_t* p = out.data_ptr<int64_t>();
-    for (int64_t k = 0; k < K; ++k)
-      for (int64_t i = 0; i < B; ++i) p[k * B + order[k * B + i]] = i;
-    return out;
-  }
-  // dst slot i of network k = src row rows(k)[i] (to_rows: the other way), [K, B, H] slabs
-  void permute(float* dst, const float* src, int64_t H, bool to_rows) const {
-    for (int64_t k = 0; k < K; ++k)
-      for (int64_t i = 0; i < B; ++i) {
-        const int64_t s = (k * B + i) * H, r = (k * B + order[k * B + i]) * H;
-        std::copy_n(src + (to_rows ? s : r), H, dst + (to_rows ? r : s));
-      }
-  }
-};
-
 inline __mmask16 input_mask(int64_t col, int64_t I, __mmask16 m) {  // lanes col.. below I
   if (col >= I) return 0;
   return m & tail_mask(I - col);
