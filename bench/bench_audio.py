@@ -18,6 +18,7 @@ import tempfile
 import time
 
 import numpy as np
+from cpu_info import numpy_simd, print_header
 
 from nico_sim.audio import MATERIALS, AudioStep, AudioSynthesizer, Contact
 
@@ -174,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --seconds must be > 0 and --repeats >= 1", file=sys.stderr)
         return 2
 
+    print_header({"audio synthesis": f"NumPy {np.__version__} (SIMD {numpy_simd()})"})
     t0 = time.perf_counter()
     steps = scenario(args.seconds)
     build_s = time.perf_counter() - t0

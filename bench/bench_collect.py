@@ -29,14 +29,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from cpu_info import numpy_simd, onednn_conv_impl, print_header, torch_paths
 
 from collect import layout
 from collect.plan.corpus_plan import make_plan
 from collect.sample import wav_file
 from collect.sample.preprocess import mfcc_frames, sensorimotor_stream, smoothed_streams
 from collect.sample.writer import synced_rows, write_recording
+from collect.vision import vgg_fused
 from collect.vision.vgg_features import fc6_features, load_fc6_model
-from collect.vision.views import sample_fc6
+from collect.vision.views import dedupe_share, sample_fc6
 from nico_sim.actions import ObjectFrame
 from nico_sim.actions import plan as plan_action
 from nico_sim.kinematics import ARM_JOINTS
@@ -134,6 +136,14 @@ def main() -> None:
         cam = CameraSettings(width=plan.width, height=plan.height, renderer=plan.renderer)
         t = time.perf_counter()
         model = load_fc6_model("random", seed=0, precision=plan.vgg_precision)[0]
+        product = "ATen's (BLAS)" if plan.vgg_precision == "fp32" else "oneDNN's packed linear"
+        print_header({"torch": torch_paths(),
+                      "VGG16 fc6": f"{plan.vgg_precision}, {args.vgg_size} px, {plan.vgg_view} view, "
+                                   f"{'fused oneDNN conv+ReLU' if vgg_fused.available() else 'eager'} "
+                                   f"({onednn_conv_impl(plan.vgg_precision)}), fc6 product {product}, "
+                                   f"runs of identical crops computed once",
+                      "renderer": f"{plan.renderer} at {plan.width}x{plan.height}",
+                      "MFCC / preprocessing (NumPy SIMD)": numpy_simd()})
         t_model = time.perf_counter() - t  # a worker's model set-up (torch already imported)
         # warm up librosa and torch so the first sample's figures carry no import/JIT cost
         mfcc_frames(np.zeros((48000, 2), np.float32), wav_file.WAV_SAMPLE_RATE, 10, 0.1)
@@ -172,11 +182,17 @@ def main() -> None:
                 whole = s["physics"] + s["render"] + box + s["audio"] + t_mfcc + t_sm + t_write
                 reps.append(dict(physics=s["physics"], render=s["render"], box=box, audio=s["audio"], mfcc=t_mfcc,
                                  sm=t_sm, write=t_write, whole=whole, floor=t_floor, full=t_full))
-            t = time.perf_counter()  # production: the written folder's view, decoded and cropped
-            sample_fc6(model, layout.sample_dir(plan.out / f"repeat{args.repeats - 1}", job.action, job.sample_number),
-                       plan.vision())
-            t_vgg = time.perf_counter() - t
-            rows.append(dict(sample=f"{action} {obj}", frames=n, vgg=t_vgg, **{k: min(x[k] for x in reps) for k in reps[0]}))
+            folder = layout.sample_dir(plan.out / f"repeat{args.repeats - 1}", job.action, job.sample_number)
+            vgg = {}
+            # production (dedupe) and every frame, alternating which goes first: the written folder's view
+            for dedupe in ((True, False) if len(rows) % 2 == 0 else (False, True)):
+                t = time.perf_counter()
+                vgg[dedupe] = sample_fc6(model, folder, plan.vision(), dedupe=dedupe)
+                vgg[f"t{dedupe}"] = time.perf_counter() - t
+            same = vgg[True].tobytes() == vgg[False].tobytes()
+            _frames, computed = dedupe_share(folder, plan.vision())
+            rows.append(dict(sample=f"{action} {obj}", frames=n, vgg=vgg["tTrue"], vgg_all=vgg["tFalse"],
+                             computed=computed, same=same, **{k: min(x[k] for x in reps) for k in reps[0]}))
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -184,12 +200,16 @@ def main() -> None:
     print(f"per sample at {args.resolution} (tiny renderer, teacher camera on), VGG input {args.vgg_size} px, "
           f"1 torch thread; seconds, least of {args.repeats} repeat(s) each (whole = all but VGG; "
           f"floor = render-only loop of the same frames, the table laid under each frame as recording does; "
-          f"full = the same loop drawing the table in every frame, as recording did before session 10)")
+          f"full = the same loop drawing the table in every frame)")
     print(f"{'sample':28s} " + " ".join(f"{c:>8s}" for c in cols) + "   ratio")
     for r in rows:
         print(f"{r['sample']:28s} " + " ".join(f"{r[c]:8.2f}" if c != "frames" else f"{r[c]:8d}" for c in cols)
               + f"   {r['whole'] / r['floor']:5.2f}x")
     mean = {c: float(np.mean([r[c] for r in rows])) for c in cols}
+    for r in rows:
+        print(f"VGG of {r['sample']}: {r['vgg']:.2f} s computing {r['computed']} of {r['frames']} frames' fc6 "
+              f"(runs of identical crops once; {1 - r['computed'] / r['frames']:.1%} saved) against {r['vgg_all']:.2f} s "
+              f"for every frame ({r['vgg'] / r['vgg_all']:.2f}x); cached fc6 bytes identical: {r['same']}")
     print(f"all but VGG over the render-only floor, all samples: {sum(r['whole'] for r in rows) / sum(r['floor'] for r in rows):.2f}x")
     if profile is not None:
         name, stages, total = profile

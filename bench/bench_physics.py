@@ -9,6 +9,7 @@ import time
 
 import pybullet as p
 import pybullet_data
+from cpu_info import print_header
 from pybullet_utils import bullet_client
 
 from nico_sim.world import World
@@ -41,6 +42,7 @@ def scene_us() -> float:
 
 
 if __name__ == "__main__":
+    print_header({"physics": f"PyBullet {p.getAPIVersion()} DIRECT stepSimulation (one code path, no ISA dispatch)"})
     f = floor_us()
     s = scene_us()
     print(f"floor (KUKA iiwa + plane) stepSimulation: {f:8.1f} us/step")

@@ -17,6 +17,7 @@ import time
 from contextlib import contextmanager
 
 import pybullet as p
+from cpu_info import print_header
 
 from nico_sim.rates import STEPS_PER_FRAME
 from nico_sim.render import cameras as cam
@@ -58,6 +59,7 @@ def main() -> None:
     with scene(args.renderer) as (w, box):
         bc = w.bc
         pb_renderer = p.ER_TINY_RENDERER if args.renderer == "tiny" else p.ER_BULLET_HARDWARE_OPENGL
+        print_header({"renderer": f"{args.renderer} (PyBullet {'ER_TINY_RENDERER' if args.renderer == 'tiny' else 'EGL plugin'})"})
         print(f"renderer {args.renderer}; floor: bare getCameraImage of the same size, same renderer, defaults")
         totals = {}
         print(f"{'size':>9} {'floor ms':>9} {'left':>7} {'right+seg':>9} {'teacher':>8} {'box':>6} "

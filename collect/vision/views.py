@@ -21,7 +21,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator
 
 import cv2
 import numpy as np
@@ -31,7 +31,7 @@ from collect.errors import EmilFormatError
 from collect.layout import BOXES_FILE
 from collect.sample import video_file
 from collect.sample.boxes_file import read_boxes
-from collect.vision.vgg_features import fc6_features
+from collect.vision.vgg_features import FC6_DIM, fc6_features
 
 VIEWS: tuple[str, ...] = ("full", "table", "object")
 OBJECT_MARGIN = 1.6
@@ -122,11 +122,66 @@ def view_batches(sample_dir: Path | str, view: str, size: int,
         yield _resized(crops, size)
 
 
+def deduplicated_fc6(model, batches: Iterable[np.ndarray], size: int,
+                     batch_size: int = 32) -> np.ndarray:
+    """fc6 float32 [T, 4096] of the crops in ``batches`` (``view_batches``' batches of
+    ``batch_size``, the last one shorter), bit for bit what ``fc6_features`` of each batch
+    gives, computing each run of byte-identical consecutive crops once.
+
+    A row's fc6 is a function of its input, the batch size and the kernels the batch size
+    selects: conv and GEMM kernels treat the images of a batch independently, and their
+    choice depends on shapes, not values. fp32 rows at 64 px came out the same in any
+    position of a batch of 32 and in any batch of 4 to 32 rows, but not in batches of 1-3
+    (another path). So the crops of the full batches that differ from the crop before them
+    are computed in batches of exactly ``batch_size`` (the last padded with repeats of its
+    last crop), and the short last batch is computed whole at its own size, as before;
+    ``tests/test_vision_dedup.py`` compares the bits."""
+    crops = list(batches)
+    if not crops:
+        return np.zeros((0, FC6_DIM), np.float32)
+    tail = crops.pop() if len(crops[-1]) < batch_size else None
+    if any(len(b) != batch_size for b in crops):
+        raise ValueError(f"batches must hold {batch_size} crops each but the last")
+    parts = []
+    if crops:
+        full = np.concatenate(crops)
+        new = np.ones(len(full), bool)
+        new[1:] = (full[1:] != full[:-1]).reshape(len(full) - 1, -1).any(axis=1)
+        unique = full[new]
+        pad = -len(unique) % batch_size
+        if pad:
+            unique = np.concatenate([unique, np.repeat(unique[-1:], pad, axis=0)])
+        feats = fc6_features(model, unique, size, batch_size)
+        parts.append(feats[np.cumsum(new) - 1])
+    if tail is not None:
+        parts.append(fc6_features(model, tail, size, batch_size))
+    return np.concatenate(parts)
+
+
 def sample_fc6(model, sample_dir: Path | str, settings: VisionSettings,
-               batch_size: int = 32) -> np.ndarray:
-    """fc6 [T, 4096] (float16, as cached) of one sample folder's right eye in ``settings.view``."""
-    parts = [fc6_features(model, b, settings.size, batch_size)
-             for b in view_batches(sample_dir, settings.view, settings.size, batch_size)]
-    if not parts:
+               batch_size: int = 32, dedupe: bool = True) -> np.ndarray:
+    """fc6 [T, 4096] (float16, as cached) of one sample folder's right eye in ``settings.view``;
+    ``dedupe``: each run of identical consecutive crops computed once (``deduplicated_fc6``,
+    the same bits), else every frame."""
+    batches = view_batches(sample_dir, settings.view, settings.size, batch_size)
+    if dedupe:
+        feats = deduplicated_fc6(model, batches, settings.size, batch_size)
+    else:
+        parts = [fc6_features(model, b, settings.size, batch_size) for b in batches]
+        feats = np.concatenate(parts) if parts else np.zeros((0, FC6_DIM), np.float32)
+    if not len(feats):
         raise EmilFormatError(f"{sample_dir}: the right-eye video has no frames")
-    return np.concatenate(parts).astype(np.float16)
+    return feats.astype(np.float16)
+
+
+def dedupe_share(sample_dir: Path | str, settings: VisionSettings, batch_size: int = 32) -> tuple[int, int]:
+    """(frames, fc6 rows computed with ``dedupe``, padding included) of a sample folder."""
+    batches = list(view_batches(sample_dir, settings.view, settings.size, batch_size))
+    tail = batches.pop() if batches and len(batches[-1]) < batch_size else None
+    computed = 0
+    if batches:
+        full = np.concatenate(batches)
+        n_new = 1 + int((full[1:] != full[:-1]).reshape(len(full) - 1, -1).any(axis=1).sum())
+        computed = n_new + (-n_new % batch_size)
+    n_tail = 0 if tail is None else len(tail)
+    return sum(len(b) for b in batches) + n_tail, computed + n_tail
