@@ -31,8 +31,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from cpu_class import pin
 
-REFERENCE = Path(__file__).with_name("data") / "corpus_identity.json"
+REFERENCE = pin("corpus_identity", ".json")  # one pin per class of CPU (tests/cpu_class.py)
 LEFT_OUT = (".collect/timings/", ".collect/vision.json")
 BUILD_FIELDS = re.compile(r'("(?:code_fingerprint|software_version)": )"[^"]*"')
 

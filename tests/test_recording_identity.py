@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import hashlib
 import sys
-from pathlib import Path
 
 import numpy as np
+from cpu_class import pin
 
 from nico_sim.recording import Recording, RecordingSettings, record_sample
 from nico_sim.render.cameras import CameraSettings
 
-REFERENCE = Path(__file__).with_name("data") / "recording_identity.npz"
+REFERENCE = pin("recording_identity", ".npz")  # one pin per class of CPU (tests/cpu_class.py)
 OBJECT, ACTION, SEED = "big_yellow die", "push", 4192620549  # a 17.5 s sample of the default corpus
 SETTINGS = RecordingSettings(camera=CameraSettings(width=48, height=36), teacher=True, audio=True)
 EPISODE_ARRAYS = ("time", "position_deg", "current", "touch_time", "touch_count", "touch", "object_position", "phase")
