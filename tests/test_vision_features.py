@@ -195,11 +195,18 @@ def test_fc6_model_is_laid_out_and_drawn_as_from_torchvisions_vgg16(model):
 def test_bf16_random_weights_are_the_rounded_fp32_ones(model):
     drawn = vf.build_fc6_model(seed=0, dtype=torch.bfloat16)  # fc6 drawn in blocks of rows
     assert drawn.classifier[0].weight.dtype == torch.bfloat16
-    assert _state_bits(vf.with_precision(drawn, "bf16")) == _state_bits(vf.with_precision(model, "bf16"))
-    assert _state_bits(vf.load_fc6_model("random", 0, "bf16")[0]) == _state_bits(vf.with_precision(model, "bf16"))
+    rounded = vf.with_precision(vf.build_fc6_model(seed=0), "bf16")  # not the shared fp32 fixture:
+    # nn.Module.to converts in place, and the later fp32 tests would get a bf16 model
+    assert _state_bits(vf.with_precision(drawn, "bf16")) == _state_bits(rounded)
+    assert _state_bits(vf.load_fc6_model("random", 0, "bf16")[0]) == _state_bits(rounded)
+    assert next(model.parameters()).dtype == torch.float32
 
 
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+NATIVE_BF16 = pytest.mark.skipif(not vf.cpu_supports_bf16(), reason="oneDNN's bf16 convolutions "
+                                 "need AVX512-BF16 or AMX (this CPU computes bfloat16 in software only)")
+
+
+@pytest.mark.parametrize("precision", ["fp32", pytest.param("bf16", marks=NATIVE_BF16)])
 def test_fused_forward_gives_the_models_own_bits(model, precision):
     from collect.vision import vgg_fused
 
@@ -223,6 +230,7 @@ def test_fused_forward_gives_the_models_own_bits(model, precision):
     assert fused.tobytes() == eager.tobytes()
 
 
+@NATIVE_BF16
 def test_bf16_features_stay_close_to_fp32(model):
     x = frames(6, seed=2)
     fp32 = vf.fc6_features(model, x, SIZE)
