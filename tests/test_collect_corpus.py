@@ -145,10 +145,11 @@ def test_plan_is_a_value():
 
 def test_unpronounceable_catalog_word_stops_the_run_before_work(tmp_path, capsys, monkeypatch):
     import collect.language as language
+    import collect.plan.corpus_plan as corpus_plan
 
     def fake_check(names, actions):
         raise language.VocabularyError("words missing from the pronunciation dictionary: 'zorbly'")
 
-    monkeypatch.setattr(language, "check_catalog", fake_check)
+    monkeypatch.setattr(corpus_plan, "check_catalog", fake_check)  # where the plan calls it
     code, err = run_cli(capsys, "--out", str(tmp_path / "c"))
     assert code == 2 and "zorbly" in err and not (tmp_path / "c").exists()
