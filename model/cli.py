@@ -335,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
 def _train_draws(args: argparse.Namespace) -> int:
     """``model train --draws N``: the protocol N times from other seeds, then both spreads."""
     from model.ceilings import ceilings_line
-    from model.draws import draw_config, summary_lines, write_draws
+    from model.draws import draw_config, seen_label_percent, summary_lines, write_draws
     from model.experiments import run_cells
 
     config, out = train_config(args)
@@ -351,7 +351,7 @@ def _train_draws(args: argparse.Namespace) -> int:
         print(line)
     print(ceilings_line(results[0].ceilings))
     print(f"holdout {config.holdout}: test labels seen verbatim in training "
-          f"{sum(r.seen_label_percent for r in results) / len(results):.1f} %")
+          f"{seen_label_percent(results):.1f} %")
     print(f"written: {path}")
     return 0
 

@@ -26,7 +26,7 @@ from model.ceilings import ceilings_line, label_ceilings
 from model.checkpoint import atomic_write_text
 from model.config import TrainConfig
 from model.ctrnn import VARIANTS
-from model.draws import aggregate, draw_config, draw_dir
+from model.draws import aggregate, draw_config, draw_dir, seen_label_percent
 from model.errors import ModelError
 from model.protocol import RunResult, train_run
 from model.splits import HOLDOUTS
@@ -270,7 +270,7 @@ def generalisation_markdown(corpus: str, rows: dict[tuple[str, str], _CellResult
              + " | seen labels | lowest split |", "|---|---|" + "---|" * (len(DETAIL_METRICS) + 2)]
     for (holdout, combo), result in rows.items():
         values = [format_mean_se(*result.summary[m]) for m in DETAIL_METRICS]
-        seen = sum(run.seen_label_percent for run in result.draws) / len(result.draws)
+        seen = seen_label_percent(result.draws)
         lowest = min(100.0 * s["symbol_accuracy"] for run in result.draws for s in run.per_split)
         lines.append(f"| {holdout} | {combo_name(combo)} | " + " | ".join(values)
                      + f" | {seen:.1f} | {lowest:.1f} |")
