@@ -5,7 +5,7 @@
     verify    check a corpus against EMIL's integrity rules and ours; exit 1 listing failures
     info      what a corpus holds and how it was made
     view      a Rerun recording of one sample (needs the viz extra)
-    export    the corpus as a Hugging Face datasets dataset (needs the hf extra)
+    export    the corpus as a Hugging Face datasets dataset or a LeRobot v3.0 dataset (needs the hf extra)
 
 Exit codes: 0 done (verify: every rule passes); 1 the work ran but failed (run: a sample
 failed; verify: a rule failed, each failure listed); 2 bad input, one `error:` line on stderr
@@ -23,7 +23,8 @@ from pathlib import Path
 from collect.corpus.info import corpus_info, format_info
 from collect.corpus.verify import verify_corpus
 from collect.errors import EmilFormatError
-from collect.export.hugging_face import ExportError, check_export, export_hf
+from collect.export.hugging_face import ExportError, export_hf
+from collect.export.lerobot import check_lerobot_export, export_lerobot
 from collect.export.rerun_view import record_sample
 from collect.extras import MissingExtra
 from collect.language import ACTIONS
@@ -198,9 +199,10 @@ def _view(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     try:
-        check_export(args.corpus, args.out, args.format)
-        summary = export_hf(args.corpus, args.out, progress=None if args.quiet else
-                            (lambda msg: print(f"export {msg}", file=sys.stderr)))
+        check_lerobot_export(args.corpus, args.out, args.format)  # every format's checks
+        export = export_lerobot if args.format == "lerobot" else export_hf
+        summary = export(args.corpus, args.out, progress=None if args.quiet else
+                         (lambda msg: print(f"export {msg}", file=sys.stderr)))
     except ExportError as exc:
         return _error(str(exc))
     except MissingExtra as exc:
@@ -266,10 +268,12 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--out", help="the .rrd file to write (default: <action>_<number>.rrd in this folder)")
     where.add_argument("--spawn", action="store_true", help="open the Rerun viewer instead (needs a display)")
     view.set_defaults(func=_view)
-    export = sub.add_parser("export", help="the corpus as a Hugging Face datasets dataset (pip install -e '.[hf]')")
+    export = sub.add_parser("export", help="the corpus as a Hugging Face datasets dataset or a LeRobot v3.0 "
+                            "dataset (pip install -e '.[hf]')")
     export.add_argument("corpus", help="a corpus folder (DIR of python -m collect run)")
-    export.add_argument("--format", default="hf", help="hf (the only one): Arrow shards for "
-                        "datasets.load_from_disk, Parquet shards and a dataset card")
+    export.add_argument("--format", default="hf", help="hf (default): Arrow shards for datasets.load_from_disk, "
+                        "Parquet shards and a dataset card, one row per sample; lerobot: a LeRobot v3.0 dataset "
+                        "(meta/, data/, videos/, experimental audio/), one episode per sample, one row per frame")
     export.add_argument("--out", required=True, help="a new (or empty) folder")
     export.add_argument("--quiet", action="store_true", help="no progress lines")
     export.set_defaults(func=_export)
