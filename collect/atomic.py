@@ -8,14 +8,23 @@ A temporary entry whose process no longer runs is a leftover of a killed writer
 """
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import errno
 import os
 import re
 import shutil
+import signal
+import sys
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
 TMP_PREFIX = ".tmp-"
+# fault injection for the kill tests: a process with this variable set SIGKILLs itself just
+# before it would put in place a path that contains the variable's text (its complete
+# temporary entry left behind, as a real kill at that moment leaves it)
+KILL_AT_ENV = "NICO_COLLECT_KILL_AT"
 _TMP_RE = re.compile(r"^\.tmp-(\d+)-.+$")  # .tmp-<pid>-<final name>
 
 
@@ -33,6 +42,7 @@ def atomic_file(path: Path | str) -> Iterator[Path]:
     tmp = temp_path(path)
     try:
         yield tmp
+        _kill_point(path)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -52,11 +62,12 @@ def write_text(path: Path | str, text: str) -> Path:
 
 
 @contextmanager
-def atomic_dir(path: Path | str) -> Iterator[Path]:
-    """Yield a fresh temporary folder, renamed to ``path`` (which must not exist, or be an
-    empty folder) when the block succeeds and removed when it raises."""
+def atomic_dir(path: Path | str, replace: bool = False) -> Iterator[Path]:
+    """Yield a fresh temporary folder, renamed to ``path`` when the block succeeds and
+    removed when it raises. ``path`` must not exist or be an empty folder, unless
+    ``replace``: then a folder there is replaced whole (a seeded sample written again)."""
     path = Path(path)
-    if path.exists() and not (path.is_dir() and not any(path.iterdir())):
+    if not replace and path.exists() and not (path.is_dir() and not any(path.iterdir())):
         raise FileExistsError(f"folder {path} already exists")
     tmp = temp_path(path)
     if tmp.exists():
@@ -64,10 +75,55 @@ def atomic_dir(path: Path | str) -> Iterator[Path]:
     tmp.mkdir(parents=True)
     try:
         yield tmp
-        os.rename(tmp, path)
+        _kill_point(path)
+        _rename_dir(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _kill_point(path: Path) -> None:
+    text = os.environ.get(KILL_AT_ENV)
+    if text and text in str(path):
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _rename_dir(tmp: Path, path: Path) -> None:
+    """Rename the complete folder ``tmp`` to ``path``. Where another writer put a folder at
+    ``path`` meanwhile (an orphaned worker of a killed run writing the same, seeded sample),
+    this one replaces it: swapped in one step where the system can (``renameat2`` with
+    ``RENAME_EXCHANGE``), else the other moved aside first; ``path`` never holds a partial
+    folder, and the one replaced is removed."""
+    try:
+        os.rename(tmp, path)
+        return
+    except OSError as exc:
+        if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST) or not path.is_dir():
+            raise
+    if _exchange(tmp, path):  # tmp now holds the other writer's folder
+        shutil.rmtree(tmp, ignore_errors=True)
+        return
+    aside = path.with_name(f"{TMP_PREFIX}{os.getpid()}-replaced-{path.name}")
+    os.rename(path, aside)
+    os.rename(tmp, path)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+_RENAME_EXCHANGE = 2  # <linux/fs.h>
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two existing paths in one step (Linux ``renameat2``); False where unsupported."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):  # no libc, or a libc older than 2.28
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    return renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0
 
 
 def _pid_alive(pid: int) -> bool:

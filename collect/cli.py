@@ -8,8 +8,9 @@
     export    the corpus as a Hugging Face datasets dataset or a LeRobot v3.0 dataset (needs the hf extra)
 
 Exit codes: 0 done (verify: every rule passes); 1 the work ran but failed (run: a sample
-failed; verify: a rule failed, each failure listed); 2 bad input, one `error:` line on stderr
-before any work starts; 130 interrupted (run, features: run the same command again).
+failed, or the disk filled up: one `error:` line naming the path; verify: a rule failed, each
+failure listed); 2 bad input, one `error:` line on stderr before any work starts; 130
+interrupted (run, features: run the same command again).
 """
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ from collect.plan.corpus_plan import (
     make_plan,
     read_settings,
 )
-from collect.plan.runner import run_corpus
+from collect.plan.runner import NO_SPACE, run_corpus
 from collect.ray_engine import ENGINES, RayUnavailable, engine_error
 from collect.sample import reader
 from collect.vision.vgg_features import PRECISIONS, imagenet_cache_path
@@ -127,6 +128,12 @@ def _execute(plan, args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("interrupted: run the same command again to finish the corpus", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if exc.errno not in NO_SPACE:
+            raise
+        print(f"error: {exc.filename or plan.out}: {exc.strerror}: free some space and run the same command "
+              "again (the complete samples are kept; nothing half-written is)", file=sys.stderr)
+        return 1
     for line in summary.lines():
         print(line)
     return 1 if summary.failures else 0

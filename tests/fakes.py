@@ -48,9 +48,10 @@ SETTINGS = SampleSettings(corpus_seed=0, width=32, height=24, renderer="tiny", t
 
 
 def write_fake_sample(corpus: Path | str, number: int = 0, action: str = "lift",
-                      object_name: str = "heavy_green apple", trial: int = 1, **recording) -> Path:
+                      object_name: str = "heavy_green apple", trial: int = 1,
+                      settings: SampleSettings = SETTINGS, **recording) -> Path:
     """Write sample ``number`` of a fake recording (keyword arguments: `fake_recording`'s)
     into ``corpus`` with the production writer; returns its folder."""
     job = SampleJob(number, object_name, action, trial, seed=number)
     rec = fake_recording(**{"seed": number, **recording})
-    return write_recording(corpus, job, rec, SETTINGS)
+    return write_recording(corpus, job, rec, settings)

@@ -215,11 +215,18 @@ def _train(corpus: Path, run_dir: Path, *extra: str) -> list[str]:
                 "--checkpoint-every", "2", "--out", str(run_dir), "--no-progress", "--threads", "1", *extra)
 
 
-def test_ctrl_c_in_training_then_resume_gives_the_uninterrupted_results(synth_corpus, tmp_path):
+@pytest.fixture(scope="module")
+def train_reference(synth_corpus, tmp_path_factory) -> dict:
+    """results.json of a training run never interrupted."""
+    run_dir = tmp_path_factory.mktemp("reference") / "run"
+    reference = _run(_train(synth_corpus, run_dir))
+    assert reference.returncode == 0, reference.stderr
+    return json.loads((run_dir / "results.json").read_text())
+
+
+def test_ctrl_c_in_training_then_resume_gives_the_uninterrupted_results(synth_corpus, train_reference, tmp_path):
     """Ctrl-C after the first checkpoint (epoch 2), before the last epoch; ``--resume`` with the
     same options; results.json equals the one of a run that was never interrupted."""
-    reference = _run(_train(synth_corpus, tmp_path / "reference"))
-    assert reference.returncode == 0, reference.stderr
 
     run_dir, log = tmp_path / "run", tmp_path / "train"
     proc = _start(_train(synth_corpus, run_dir), log)
@@ -239,5 +246,29 @@ def test_ctrl_c_in_training_then_resume_gives_the_uninterrupted_results(synth_co
     resumed = _run(_train(synth_corpus, run_dir, "--resume"))
     assert resumed.returncode == 0, resumed.stderr
     assert "Traceback" not in resumed.stderr
-    assert json.loads((run_dir / "results.json").read_text()) == \
-        json.loads((tmp_path / "reference" / "results.json").read_text())
+    assert json.loads((run_dir / "results.json").read_text()) == train_reference
+
+
+def test_training_killed_mid_epoch_then_resume_gives_the_uninterrupted_results(synth_corpus, train_reference,
+                                                                             tmp_path):
+    """SIGKILL (no chance to save anything) after a checkpoint, mid-epoch; ``--resume`` goes on
+    from the last checkpoint to the results of a run never interrupted."""
+    run_dir, log = tmp_path / "run", tmp_path / "train"
+    proc = _start(_train(synth_corpus, run_dir), log)
+    try:
+        _wait_for("the epoch after a checkpoint", lambda: " epoch 5 " in _log_text(run_dir), proc, timeout=300)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert not (run_dir / "results.json").exists(), "the run finished before it was killed"
+    _assert_group_gone(proc.pid)
+    resumed = _run(_train(synth_corpus, run_dir, "--resume"))
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads((run_dir / "results.json").read_text()) == train_reference
+
+
+def _log_text(run_dir: Path) -> str:
+    path = run_dir / "train.log"
+    return path.read_text() if path.is_file() else ""

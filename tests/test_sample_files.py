@@ -357,8 +357,10 @@ def test_a_written_sample_reads_back(tmp_path):
     assert sample.manifest["files"] == sample_manifest.file_checksums(path)
     assert video_file.read_video(path / "left_cam_vision_table.mp4").shape == (12, 14, 18, 3)
     assert [p.name for p in (tmp_path / "scoot").iterdir()] == ["5"]
-    with pytest.raises(FileExistsError):
-        write_fake_sample(tmp_path, 5, "scoot", "red car", n=12)
+    before = sample_manifest.file_checksums(path)
+    write_fake_sample(tmp_path, 5, "scoot", "red car", n=12)  # written again (a retried sample): replaced whole
+    assert sample_manifest.file_checksums(path) == before
+    assert [p.name for p in (tmp_path / "scoot").iterdir()] == ["5"]
 
 
 def test_a_sample_that_cannot_be_written_leaves_nothing(tmp_path):

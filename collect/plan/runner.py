@@ -24,8 +24,10 @@ moment and starting the same command again gives the same corpus as one uninterr
 """
 from __future__ import annotations
 
+import errno
 import fcntl
 import json
+import os
 import resource
 import signal
 import sys
@@ -52,6 +54,7 @@ from collect.ray_engine import TaskLost, check_shared_folder, cluster, cluster_c
 from collect.sample.sample_manifest import read_manifest
 from collect.sample.settings import SampleJob, SampleSettings
 from collect.sample.writer import write_recording
+from collect.worker_life import die_with_parent
 
 # --------------------------------------------------------------------------------------
 # Worker side
@@ -66,6 +69,16 @@ def _init_worker(features: bool, vgg_weights: str, precision: str) -> None:
     torch.set_num_threads(1)
     if features:
         _WORKER["model"] = FC6Loader(vgg_weights, precision)()
+
+
+def _init_local_worker(*init_args) -> None:
+    """A local pool's worker: ends with the driver (a driver killed alone leaves no worker
+    writing into the corpus), then as ``_init_worker``."""
+    die_with_parent()
+    _init_worker(*init_args)
+
+
+NO_SPACE = (errno.ENOSPC, errno.EDQUOT)  # a full disk, or a full quota
 
 
 def record_job(corpus: str, job: SampleJob, settings: SampleSettings) -> dict:
@@ -89,6 +102,8 @@ def record_job(corpus: str, job: SampleJob, settings: SampleSettings) -> dict:
                       seconds={**rec.seconds, "write_and_features": time.perf_counter() - t1})
     except Exception as exc:  # noqa: BLE001 - a failed sample is reported, the run goes on
         result.update(ok=False, error=f"{type(exc).__name__}: {exc}", trace=traceback.format_exc(limit=4))
+        if isinstance(exc, OSError) and exc.errno in NO_SPACE:  # the run stops: every sample would fail
+            result["no_space"] = str(exc.filename or exc.filename2 or corpus)
     result["wall_s"] = time.perf_counter() - t0
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return result
@@ -116,6 +131,7 @@ class Summary:
     already_present: int
     recorded: int = 0
     failures: list[tuple[str, str]] = field(default_factory=list)      # (sample id, error)
+    retried: list[str] = field(default_factory=list)  # sample ids recorded again after a worker died
     not_achieved: list[tuple[str, str]] = field(default_factory=list)  # (sample id, outcome reason)
     high_current: list[tuple[str, float]] = field(default_factory=list)
     wall_s: float = 0.0
@@ -133,6 +149,9 @@ class Summary:
                f"wall time: {self.wall_s:.1f} s ({self.sample_wall_s:.1f} s recording, "
                f"{self.samples_per_minute:.2f} samples/min)"
                + (f"; peak memory per worker {self.peak_rss_mb:.0f} MB" if self.recorded else "")]
+        if self.retried:
+            out.append(f"a worker process died: {len(self.retried)} sample(s) in flight were recorded "
+                       f"again in a fresh pool: {', '.join(self.retried)}")
         for sid, err in self.failures:
             out.append(f"  FAILED {sid}: {err}")
         if self.not_achieved:
@@ -194,40 +213,74 @@ def record_samples(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, qu
     summary.sample_wall_s = time.perf_counter() - t0
 
 
+WORKER_DEATH_RETRIES = 1  # a sample in flight when a worker died is recorded again this often
+
+
 def _record_local(plan: CorpusPlan, jobs: list[SampleJob], summary: Summary, bar, on_done=None) -> None:
+    """Record ``jobs`` in a pool of spawn workers. A worker that dies (killed, out of memory,
+    a crash) breaks the pool and every sample in flight with it (which one it was writing
+    is not known): those are queued again in a fresh pool, each up to
+    ``WORKER_DEATH_RETRIES`` times, then reported as not recorded; the others go on."""
     corpus = plan.out
     settings = plan.sample_settings()
     workers = max(1, min(plan.workers, len(jobs)))
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_init_worker,
-                               initargs=_init_args(plan))
-    try:
-        # keep at most 2 jobs per worker queued so memory stays bounded and order is steady
-        queue = list(jobs)
-        running: dict = {}
-        while queue or running:
-            while queue and len(running) < 2 * workers:
-                job = queue.pop(0)
-                with _sigint_held():  # submit starts the workers
-                    running[pool.submit(record_job, str(corpus), job, settings)] = job
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in done:
-                job = running.pop(fut)
-                try:
-                    res = fut.result()
-                except BrokenProcessPool as exc:  # a worker died (killed, out of memory, crash)
-                    for j in [job, *running.values(), *queue]:
-                        summary.failures.append((j.sample_id, f"not recorded: a worker process died ({exc}); "
-                                                               f"run the same command again to resume"))
-                    queue, running = [], {}
-                    break
-                _finished(corpus, res, summary, bar, on_done)
-    except BaseException:  # Ctrl-C or an error here: stop the workers now, not after their samples
-        workers_now = list((pool._processes or {}).values())  # (private: public only from 3.14)
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in workers_now:  # what each was writing is a temporary folder, removed by the next run
-            proc.terminate()
-        raise
-    pool.shutdown(wait=True)
+    queue = list(jobs)
+    attempts: dict[str, int] = {}
+    while queue:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                                   initializer=_init_local_worker, initargs=_init_args(plan))
+        try:
+            lost = _drain(pool, queue, corpus, settings, workers, summary, bar, on_done)
+        except BaseException:  # Ctrl-C or an error here: stop the workers now, not after their samples
+            workers_now = list((pool._processes or {}).values())  # (private: public only from 3.14)
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in workers_now:  # what each was writing is a temporary folder, removed by the next run
+                proc.terminate()
+            raise
+        pool.shutdown(wait=True)
+        if lost is None:
+            return
+        jobs_lost, reason = lost
+        retry = []
+        for job in jobs_lost:
+            attempts[job.sample_id] = attempts.get(job.sample_id, 0) + 1
+            if attempts[job.sample_id] <= WORKER_DEATH_RETRIES:
+                retry.append(job)
+            else:
+                summary.failures.append((job.sample_id, f"not recorded: a worker process died ({reason}) "
+                                                        f"{attempts[job.sample_id]} times while it was in flight; "
+                                                        f"run the same command again to resume"))
+        summary.retried.extend(j.sample_id for j in retry)
+        queue[:0] = retry  # first again, in their order
+
+
+def _drain(pool: ProcessPoolExecutor, queue: list[SampleJob], corpus: Path, settings: SampleSettings,
+           workers: int, summary: Summary, bar, on_done) -> tuple[list[SampleJob], str] | None:
+    """Feed ``queue`` to ``pool`` (at most 2 jobs per worker queued, so memory stays bounded
+    and the order steady) until it is empty; None, or the jobs in flight when a worker died
+    (taken off ``queue``) and why."""
+    running: dict = {}
+    while queue or running:
+        while queue and len(running) < 2 * workers:
+            job = queue.pop(0)
+            with _sigint_held():  # submit starts the workers
+                running[pool.submit(record_job, str(corpus), job, settings)] = job
+        done, _ = wait(running, return_when=FIRST_COMPLETED)
+        for fut in sorted(done, key=lambda f: running[f].sample_id):
+            try:
+                res = fut.result()
+            except BrokenProcessPool as exc:  # a worker died: every future of the pool fails with it
+                finished = []
+                for other in list(running):
+                    if other.done() and other.exception() is None:
+                        finished.append(other)
+                for other in finished:  # results that arrived before the pool broke still count
+                    _finished(corpus, other.result(), summary, bar, on_done)
+                    running.pop(other)
+                return [running[f] for f in sorted(running, key=lambda f: running[f].sample_id)], str(exc)
+            running.pop(fut)
+            _finished(corpus, res, summary, bar, on_done)
+    return None
 
 
 @contextmanager
@@ -272,6 +325,8 @@ def _handle(corpus: Path, res: dict, summary: Summary) -> None:
     job = res["job"]
     summary.peak_rss_mb = max(summary.peak_rss_mb, res.get("peak_rss_mb", 0.0))
     if not res.get("ok"):
+        if res.get("no_space"):  # the sample left nothing (atomic folder); the others would fail alike
+            raise OSError(errno.ENOSPC, f"{os.strerror(errno.ENOSPC)} (sample {job.sample_id})", res["no_space"])
         summary.failures.append((job.sample_id, res["error"]))
         return
     _save_timing(corpus, res)

@@ -32,6 +32,7 @@ from collect.sample.sample_manifest import refresh_manifest, sha256_file
 from collect.vision.fc6_cache import cache_fc6
 from collect.vision.vgg_features import FC6_DIM, VI_DIM, PCAAccumulator, load_fc6_model, save_pca
 from collect.vision.views import VisionSettings
+from collect.worker_life import die_with_parent
 
 
 def write_vi(sample_dir: Path, vi: np.ndarray) -> None:
@@ -55,6 +56,11 @@ def _fc6_worker_init(load: Callable) -> None:
     _FC6_WORKER["model"] = load()
 
 
+def _fc6_pool_init(load: Callable) -> None:
+    die_with_parent()  # a killed driver leaves no fc6 worker behind
+    _fc6_worker_init(load)
+
+
 def _fc6_job(corpus: str, folder: str, vision: VisionSettings) -> str:
     d = Path(folder)
     return str(cache_fc6(corpus, d.parent.name, int(d.name), d, _FC6_WORKER["model"], vision))
@@ -75,7 +81,7 @@ def compute_missing_fc6(corpus: Path, dirs: list[Path], vision: VisionSettings, 
             _fc6_job(str(corpus), str(d), vision)
         return
     with ProcessPoolExecutor(min(workers, len(missing)), mp_context=get_context("spawn"),
-                             initializer=_fc6_worker_init, initargs=(model_loader,)) as pool:
+                             initializer=_fc6_pool_init, initargs=(model_loader,)) as pool:
         for _ in pool.map(_fc6_job, [str(corpus)] * len(missing), [str(d) for d in missing],
                           [vision] * len(missing)):
             pass

@@ -2,6 +2,8 @@
 and the rectangle crop of frames (the ``*_table.mp4`` views)."""
 from __future__ import annotations
 
+import errno
+import os
 from pathlib import Path
 from typing import Iterator, Sequence
 
@@ -32,10 +34,26 @@ def write_video(path: Path | str, frames: np.ndarray, fps: float = FPS) -> Path:
                 writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
         finally:
             writer.release()
-        got = count_video_frames(tmp)
+        try:
+            got = count_video_frames(tmp)
+        except EmilFormatError:
+            _raise_if_disk_full(tmp)
+            raise
         if got != n:
+            _raise_if_disk_full(tmp)
             raise EmilFormatError(f"{path}: wrote {n} frames but {got} read back")
     return path
+
+
+FULL_BELOW_BYTES = 1 << 20  # a writer that failed with less free than this ran out of space
+
+
+def _raise_if_disk_full(path: Path) -> None:
+    """OpenCV's writer drops a failed write silently (a truncated mp4, no moov atom): where
+    the filesystem is (all but) full, say so as the OSError a full disk is."""
+    st = os.statvfs(path.parent)
+    if st.f_bavail * st.f_frsize < FULL_BELOW_BYTES:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
 
 def open_capture(path: Path | str):

@@ -126,7 +126,9 @@ def write_recording(corpus: Path | str, job: SampleJob, recording, settings: Sam
     final = sample_dir(corpus, job.action, job.sample_number)
     if recording.audio is None:
         raise ValueError(f"sample {job.sample_id}: the recording has no audio (record with audio=True)")
-    with atomic.atomic_dir(final) as tmp:
+    # replace: a folder there is this same seeded sample, put there by a worker that died
+    # after its rename (its retry) or by an orphan of a killed run
+    with atomic.atomic_dir(final, replace=True) as tmp:
         for cam in EYES:
             write_camera_csvs(tmp, cam, rows)
             write_video(tmp / video_name(cam, "full"), videos[cam])
