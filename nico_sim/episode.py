@@ -28,6 +28,7 @@ from .objects.spawn import SETTLE_STEPS, Placement, draw_placement
 from .rates import FPS, STEPS_PER_FRAME, TIME_STEP
 from .robot import POSITION_GAIN, VELOCITY_GAIN, TendonShafts
 from .touch import TouchSensor
+from .variation import SceneVariation, add_position_noise
 
 WRIST_TORQUE_LIMIT = 1.2  # N m the wrist servos are set to while streaming the arm's goals
 # N m the shoulder and elbow MX-64s are limited to (Dynamixel's torque-limit register, 22 % of
@@ -111,6 +112,7 @@ def run_episode(
     on_object: Callable[[BuiltObject], None] | None = None,
     on_step: Callable[[np.ndarray, np.ndarray], None] | None = None,
     on_frame: Callable[[int], None] | None = None,
+    variation: SceneVariation | None = None,
 ) -> EpisodeRecord:
     """Play ``action`` on ``object_name`` in a freshly made world (robot at home, no object yet).
 
@@ -122,7 +124,9 @@ def run_episode(
     action_script(action)  # unknown action: one clear error before anything happens
     placement_seed, plan_seed, current_seed, touch_seed = _seeds(seed)
     robot, bc = world.robot, world.bc
-    obj = spawn(world, object_name, placement_seed, settle=False)
+    variation = variation or SceneVariation()
+    placement = Placement(*variation.placement) if variation.placement is not None else draw_placement(placement_seed)
+    obj = spawn(world, object_name, placement_seed, settle=False, placement=placement)
     if on_object is not None:
         on_object(obj)
     for _ in range(SETTLE_STEPS):
@@ -192,10 +196,12 @@ def run_episode(
         n_sum += 1
         if on_step is not None:
             on_step(tau, v)
+    if variation.noise_seed is not None:
+        pos_deg = add_position_noise(pos_deg, np.array([s.servo == MX64 for s in specs]), variation.noise_seed)
     outcome = judge(action, obj_pos, phase, [s.phase for s in traj.segments], float(world.marked_spot[2]),
                     max(s.ik_error for s in traj.segments))
     return EpisodeRecord(
-        object_name, action, seed, draw_placement(placement_seed), np.arange(n_frames) / FPS, pos_deg, cur,
+        object_name, action, seed, placement, np.arange(n_frames) / FPS, pos_deg, cur,
         t_touch, n_touch, f_touch, obj_pos, phase, [s.phase for s in traj.segments], outcome, traj,
     )
 

@@ -9,9 +9,10 @@ the first camera frame, as EMIL's recorder started audio before vision.
 """
 from __future__ import annotations
 
+import math
 import time
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -23,6 +24,7 @@ from .render.cameras import CameraSettings, EyeCameras, TeacherCamera, backdrop_
 from .render.clip import Clip
 from .render.eyes import EYES
 from .render.ground_truth import Box
+from .variation import SceneVariation, add_mic_noise
 from .world import World
 
 
@@ -52,13 +54,23 @@ class Recording:
     camera_record: dict
     table_crops: dict[str, tuple[int, int, int, int]]
     seconds: dict[str, float]  # wall time by stage: render (cameras), box (ground truth), audio, physics (the rest)
+    variation: dict = field(default_factory=dict)  # the varied knobs' values (SceneVariation.as_record)
 
 
-def record_sample(object_name: str, action: str, seed: int, settings: RecordingSettings | None = None) -> Recording:
-    """Record ``action`` on ``object_name`` with the given trial seed."""
+def record_sample(object_name: str, action: str, seed: int, settings: RecordingSettings | None = None,
+                  variation: SceneVariation | None = None) -> Recording:
+    """Record ``action`` on ``object_name`` with the given trial seed, in the scene as
+    ``variation`` (``nico_sim.variation``) varies it; None: the unvaried scene."""
     settings = settings or RecordingSettings()
+    variation = variation or SceneVariation()
+    if variation.light is not None:
+        settings = replace(settings, camera=replace(settings.camera, light=variation.light))
     t_start = time.perf_counter()
     with World(seed=0, renderer=settings.camera.renderer) as world, ExitStack() as stack:
+        if variation.head_offset_deg is not None:  # held by the head motors: the logged positions show it
+            goal = world.robot.head_goal_towards(world.marked_spot)
+            world.robot.reset({m: goal[m] + math.radians(d) for m, d in zip(("head_z", "head_y"),
+                                                                              variation.head_offset_deg)})
         backdrop = None
         if settings.table_backdrop and backdrop_allowed(settings.camera):
             backdrop = stack.enter_context(TableBackdrop(world.bc, world.table))
@@ -95,18 +107,20 @@ def record_sample(object_name: str, action: str, seed: int, settings: RecordingS
             box_s[0] += time.perf_counter() - t_box
 
         episode = run_episode(world, object_name, action, seed, on_object=on_object, on_step=on_step,
-                              on_frame=on_frame)
+                              on_frame=on_frame, variation=variation)
         crops = {eye: eyes.settings.table_crop_rect(eye) for eye in EYES}
         camera_record = eyes.record()
     audio = None
     if "ears" in state:
         t = time.perf_counter()
         audio = state["ears"].render()
+        if variation.noise_seed is not None:
+            audio = add_mic_noise(audio, variation.mic_dbfs, variation.noise_seed)
         audio_s[0] += time.perf_counter() - t
     total = time.perf_counter() - t_start
     seconds = {"render": render_s[0], "box": box_s[0], "audio": audio_s[0],
                "physics": total - render_s[0] - box_s[0] - audio_s[0]}
     return Recording(
         episode, left.frames(), right.frames(), teach.frames() if len(teach) else None, boxes, audio,
-        episode.lead_s, camera_record, crops, seconds,
+        episode.lead_s, camera_record, crops, seconds, variation.as_record(),
     )

@@ -84,6 +84,9 @@ def format_info(info: dict) -> str:
                      f"{s.get('teacher_camera')}, features {s.get('features')} (VGG {s.get('vgg_view', 'full')} view, "
                      f"{s.get('vgg_size')} px, {s.get('vgg_precision', 'fp32')}, weights {s.get('vgg_weights')}), packed sensorimotor stream "
                      f"{s.get('packed_sm')!r}, png frames {s.get('png_frames')}")
+        if s.get("vary"):
+            lines.append("scene variation per sample: " + ", ".join(
+                f"{k} ({', '.join(f'{n} {v}' for n, v in s['vary_ranges'][k].items())})" for k in s["vary"]))
     if info.get("vision_weights"):
         lines.append(f"vision features: VGG16 fc6 -> PCA 19, weights {info['vision_weights']}")
     lines.append(f"durations: {fr['min']}..{fr['max']} frames (mean {fr['mean']:.0f}, "

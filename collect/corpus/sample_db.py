@@ -7,6 +7,7 @@ depend on the order in which workers finished.
 """
 from __future__ import annotations
 
+import json
 import sqlite3
 from contextlib import closing
 from dataclasses import dataclass
@@ -20,6 +21,9 @@ from collect.sample.sample_manifest import read_manifest
 
 SCHEMA = ("CREATE TABLE sample (sample_number INTEGER NOT NULL, object_name TEXT NOT NULL, "
           "action TEXT NOT NULL, timecode TEXT NOT NULL, UNIQUE (action, sample_number))")
+# a varied corpus's table has one more column: the sample's drawn scene values as JSON (EMIL's
+# tools select their four columns by name and are not affected)
+VARIED_SCHEMA = SCHEMA.replace(", UNIQUE", ", variation TEXT NOT NULL, UNIQUE")
 
 
 @dataclass(frozen=True)
@@ -28,6 +32,7 @@ class SampleRow:
     object_name: str
     action: str
     timecode: str
+    variation: str | None = None  # JSON of the manifest's "variation" (varied corpora only)
 
 
 def write_db(corpus: Path | str, rows: Iterable[SampleRow]) -> Path:
@@ -37,9 +42,15 @@ def write_db(corpus: Path | str, rows: Iterable[SampleRow]) -> Path:
     with atomic.atomic_file(path) as tmp:
         tmp.unlink(missing_ok=True)
         with closing(sqlite3.connect(tmp)) as conn, conn:
-            conn.execute(SCHEMA)
-            conn.executemany("INSERT INTO sample VALUES (?, ?, ?, ?)",
-                             [(r.sample_number, r.object_name, r.action, r.timecode) for r in rows])
+            if any(r.variation is not None for r in rows):
+                conn.execute(VARIED_SCHEMA)
+                conn.executemany("INSERT INTO sample VALUES (?, ?, ?, ?, ?)",
+                                 [(r.sample_number, r.object_name, r.action, r.timecode, r.variation or "{}")
+                                  for r in rows])
+            else:
+                conn.execute(SCHEMA)
+                conn.executemany("INSERT INTO sample VALUES (?, ?, ?, ?)",
+                                 [(r.sample_number, r.object_name, r.action, r.timecode) for r in rows])
     return path
 
 
@@ -48,7 +59,8 @@ def rebuild_db(corpus: Path | str) -> int:
     rows = []
     for d in list_sample_dirs(corpus):
         m = read_manifest(d)
-        rows.append(SampleRow(int(m["sample_number"]), m["object_name"], m["action"], m["timecode"]))
+        varied = json.dumps(m["variation"], sort_keys=True) if "variation" in m else None
+        rows.append(SampleRow(int(m["sample_number"]), m["object_name"], m["action"], m["timecode"], varied))
     write_db(corpus, rows)
     return len(rows)
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -42,6 +43,7 @@ from collect.vision.views import VIEWS, VisionSettings
 from nico_sim.objects import object_names
 from nico_sim.render.eyes import check_image_size
 from nico_sim.render.renderers import RENDERERS
+from nico_sim.variation import VariationError, check_knobs, check_ranges
 
 DEFAULT_TRIALS = 2
 DEFAULT_SEED = 0
@@ -54,7 +56,7 @@ PACKED_SM_KEYS = ("sm", "sm_smooth3", "sm_smooth5", "sm_smooth7", "sm_smooth9")
 # Settings that must agree between runs into one corpus folder.
 SAMPLE_SETTINGS = ("seed", "width", "height", "renderer", "teacher_camera", "png_frames",
                    "features", "vgg_weights", "vgg_size", "vgg_view", "vgg_precision", "packed_sm",
-                   "teacher_data")
+                   "teacher_data", "vary", "vary_ranges")
 # The settings of the visual features: `collect features` may change them on a recorded corpus.
 VISION_SETTINGS = ("features", "vgg_weights", "vgg_size", "vgg_view", "vgg_precision")
 
@@ -86,6 +88,8 @@ class CorpusPlan:
     png_frames: bool = False
     plots: bool = False
     packed_sm: str = "sm"
+    vary: tuple[str, ...] = ()  # scene knobs varied per sample (nico_sim.variation.KNOBS order)
+    vary_ranges: dict | None = field(default=None, hash=False)  # all knobs' ranges when varied, else None
     vocabulary: tuple[str, ...] = field(default=(), compare=False)
 
     def jobs(self) -> list[SampleJob]:
@@ -105,6 +109,10 @@ class CorpusPlan:
         doc = {k: v for k, v in asdict(self).items() if k not in ("out", "workers", "plots", "vocabulary")}
         doc["objects"] = list(self.objects)
         doc["actions"] = list(self.actions)
+        if self.vary:
+            doc["vary"] = list(self.vary)
+        else:  # an unvaried corpus's settings are what they were before variation existed
+            del doc["vary"], doc["vary_ranges"]
         return doc
 
     def vision(self) -> VisionSettings | None:
@@ -114,7 +122,8 @@ class CorpusPlan:
     def sample_settings(self) -> SampleSettings:
         """The frozen settings every worker records and writes its samples with."""
         return SampleSettings(corpus_seed=self.seed, width=self.width, height=self.height, renderer=self.renderer,
-                              teacher_camera=self.teacher_camera, png_frames=self.png_frames, vision=self.vision())
+                              teacher_camera=self.teacher_camera, png_frames=self.png_frames, vision=self.vision(),
+                              vary=self.vary, vary_ranges=self.vary_ranges)
 
 
 def vision_settings(settings: dict) -> VisionSettings | None:
@@ -260,9 +269,9 @@ def check_resume(plan: CorpusPlan, vision_change: bool = False) -> None:
     for key in SAMPLE_SETTINGS:
         if vision_change and key in VISION_SETTINGS:
             continue
-        if key in old and old[key] != new[key]:
-            raise PlanError(f"--out {plan.out}: corpus was made with {key}={old[key]!r}, this run asks "
-                            f"for {new[key]!r}; use the same settings or a new folder")
+        if (key in old or key in new) and old.get(key) != new.get(key):
+            raise PlanError(f"--out {plan.out}: corpus was made with {key}={old.get(key)!r}, this run asks "
+                            f"for {new.get(key)!r}; use the same settings or a new folder")
 
 
 def write_settings(plan: CorpusPlan) -> None:
@@ -280,6 +289,29 @@ def write_settings(plan: CorpusPlan) -> None:
 DEFAULT_RESOLUTION_TEXT = f"{DEFAULT_RESOLUTION[0]}x{DEFAULT_RESOLUTION[1]}"
 
 
+def parse_vary(vary: str | None, config: str | None) -> tuple[tuple[str, ...], dict | None]:
+    """``--vary KNOB[,KNOB...]`` and ``--vary-config FILE.toml`` (tables named by knob, keys
+    its ranges): the knobs in canonical order and every knob's ranges (None when nothing
+    varies); PlanError naming an unknown knob, a bad file or a range out of its limits."""
+    names = [k.strip() for k in (vary or "").split(",") if k.strip()]
+    given = None
+    if config is not None:
+        try:
+            given = tomllib.loads(Path(config).read_text("utf-8"))
+        except OSError as exc:
+            raise PlanError(f"--vary-config {config}: cannot read it ({exc.strerror})") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise PlanError(f"--vary-config {config}: not TOML ({exc})") from None
+        if not names:
+            raise PlanError(f"--vary-config {config} without --vary: name the knobs to vary")
+    try:
+        knobs = check_knobs(names)
+        ranges = check_ranges(given) if knobs else None
+    except VariationError as exc:
+        raise PlanError(str(exc)) from None
+    return knobs, ranges
+
+
 def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trials: int = CorpusPlan.trials,
               seed: int = CorpusPlan.seed, workers: int | None = None, resolution: str = DEFAULT_RESOLUTION_TEXT,
               renderer: str = CorpusPlan.renderer, teacher: bool = CorpusPlan.teacher_data,
@@ -287,12 +319,15 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
               vgg_weights: str = CorpusPlan.vgg_weights, vgg_size: int = CorpusPlan.vgg_size,
               vgg_view: str = CorpusPlan.vgg_view, vgg_precision: str = CorpusPlan.vgg_precision,
               png_frames: bool = CorpusPlan.png_frames, plots: bool = CorpusPlan.plots,
-              packed_sm: str = CorpusPlan.packed_sm, vision_change: bool = False) -> CorpusPlan:
+              packed_sm: str = CorpusPlan.packed_sm, vary: str = "", vary_config: str | None = None,
+              vary_ranges: dict | None = None, vision_change: bool = False) -> CorpusPlan:
     """Validate every input (catalog vocabulary included) and build the plan; PlanError on
     the first bad value. The defaults are CorpusPlan's (the CLI shows the same ones; a
     ``workers`` of None means all cores). Nothing is written except a removed probe file in
     `out` (and, for --vgg-weights imagenet, the downloaded weights in the torch hub cache).
-    ``vision_change``: the plan may change an existing corpus's visual-feature settings."""
+    ``vary``, ``vary_config``: the scene knobs and a TOML file of their ranges (``vary_ranges``:
+    the ranges as a dict instead). ``vision_change``: the plan may change an existing
+    corpus's visual-feature settings."""
     obj = parse_objects(objects)
     act = parse_actions(actions)
     try:
@@ -318,6 +353,9 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
                         f"{', '.join(PRECISIONS)}") from None
     if packed_sm not in PACKED_SM_KEYS:
         raise PlanError(f"--packed-sm {packed_sm!r}: allowed are {', '.join(PACKED_SM_KEYS)}")
+    knobs, ranges = parse_vary(vary, vary_config)
+    if knobs and vary_ranges is not None:  # a corpus's stored ranges (collect features)
+        ranges = check_ranges(vary_ranges)
     if features:
         check_vgg_weights(vgg_weights)
         vgg_weights = resolve_weights(vgg_weights)
@@ -327,7 +365,8 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
         teacher_camera=bool(teacher if teacher_camera is None else teacher_camera), features=bool(features),
         vgg_weights=vgg_weights if features else "none", vgg_size=int(vgg_size) if features else 0,
         vgg_view=vgg_view if features else "none", vgg_precision=precision if features else "none",
-        png_frames=bool(png_frames), plots=bool(plots), packed_sm=packed_sm, vocabulary=tuple(vocab))
+        png_frames=bool(png_frames), plots=bool(plots), packed_sm=packed_sm, vary=knobs, vary_ranges=ranges,
+        vocabulary=tuple(vocab))
     check_output_dir(plan.out)
     check_resume(plan, vision_change)
     return plan

@@ -52,7 +52,7 @@ from collect.plan.vision_feed import FC6Feed, folder_key
 from collect.plan.vision_step import FC6Loader
 from collect.ray_engine import TaskLost, check_shared_folder, cluster, cluster_cpus, run_tasks
 from collect.sample.sample_manifest import read_manifest
-from collect.sample.settings import SampleJob, SampleSettings
+from collect.sample.settings import SampleJob, SampleSettings, variation
 from collect.sample.writer import write_recording
 from collect.worker_life import die_with_parent
 
@@ -92,7 +92,8 @@ def record_job(corpus: str, job: SampleJob, settings: SampleSettings) -> dict:
     try:
         cam = CameraSettings(width=settings.width, height=settings.height, renderer=settings.renderer)
         rec = record_sample(job.object_name, job.action, job.seed,
-                            RecordingSettings(camera=cam, teacher=settings.teacher_camera, audio=True))
+                            RecordingSettings(camera=cam, teacher=settings.teacher_camera, audio=True),
+                            variation=variation(job, settings))
         t1 = time.perf_counter()
         model = _WORKER.get("model")
         write_recording(corpus, job, rec, settings, fc6_model=model)

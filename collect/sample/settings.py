@@ -4,7 +4,9 @@ by the plan (``CorpusPlan.jobs``, ``CorpusPlan.sample_settings``) and handed as 
 every worker and to the sample writer."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from collect.vision.views import VisionSettings
 
@@ -31,7 +33,8 @@ class SampleSettings:
     ``corpus_seed``: the corpus's seed (meta.json records it); ``width``, ``height`` and
     ``renderer``: the eye cameras'; ``teacher_camera``: whether the caregiver's view is
     recorded; ``png_frames``: raw PNG frames beside the videos; ``vision``: the visual
-    features' settings of the fc6 cache (None without visual features).
+    features' settings of the fc6 cache (None without visual features); ``vary`` and
+    ``vary_ranges``: the scene variation (``variation`` draws a sample's values).
     """
 
     corpus_seed: int
@@ -41,3 +44,19 @@ class SampleSettings:
     teacher_camera: bool
     png_frames: bool = False
     vision: VisionSettings | None = None
+    vary: tuple[str, ...] = ()  # the scene knobs varied per sample (nico_sim.variation)
+    vary_ranges: dict | None = field(default=None, hash=False)  # their ranges (None: the defaults)
+
+
+def variation_seed(job: SampleJob) -> int:
+    """The seed of a sample's scene variation, derived from its episode seed."""
+    return int(np.random.SeedSequence([job.seed, 0x76617279]).generate_state(1)[0])  # "vary"
+
+
+def variation(job: SampleJob, settings: SampleSettings):
+    """The sample's drawn scene variation (a nico_sim SceneVariation); None when unvaried."""
+    if not settings.vary:
+        return None
+    from nico_sim.variation import draw_variation  # the workers' import: the driver needs no PyBullet
+
+    return draw_variation(settings.vary, variation_seed(job), settings.vary_ranges)

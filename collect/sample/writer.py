@@ -101,6 +101,7 @@ def sample_meta(job: SampleJob, recording, settings: SampleSettings) -> dict:
         "table_crops": {k: list(v) for k, v in recording.table_crops.items()},
         "teacher_camera": recording.teacher is not None,
         "software_version": software_version(), "code_fingerprint": code_fingerprint(),
+        **({"variation": _plain(recording.variation)} if getattr(recording, "variation", None) else {}),
     }
 
 

@@ -39,10 +39,11 @@ def draw_placement(seed: int) -> Placement:
     return Placement(float(dx), float(dy), yaw)
 
 
-def spawn(world, name: str, seed: int, settle: bool = True) -> BuiltObject:
-    """Build ``name`` on the world's marked spot with the seeded placement and let it settle."""
+def spawn(world, name: str, seed: int, settle: bool = True, placement: Placement | None = None) -> BuiltObject:
+    """Build ``name`` on the world's marked spot with the seeded placement (or ``placement``,
+    a varied one) and let it settle."""
     spec = object_spec(name)
-    pl = draw_placement(seed)
+    pl = placement if placement is not None else draw_placement(seed)
     spot = world.marked_spot
     # the human puts the part the robot grasps on the mark: long objects lie further out
     x = spot[0] + pl.dx + spec.grasp_setback * math.cos(pl.yaw)

@@ -40,6 +40,7 @@ import numpy as np
 from .. import urdf_builder as ub
 from .._pybullet import p
 from ..rates import FPS
+from ..variation import Light
 from .backdrop import TableBackdrop
 from .camera_geometry import FAR, NEAR, CameraView, Rect, check_rect, crop, eye_pose, eye_pose_at
 from .eyes import EYES, check_eye, check_image_size
@@ -84,6 +85,7 @@ class CameraSettings:
     near: float = NEAR
     far: float = FAR
     table_crops: tuple[tuple[str, Rect], ...] | None = None
+    light: Light | None = None  # a varied lamp (nico_sim.variation); None: the fixed LIGHT
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
@@ -100,6 +102,10 @@ class CameraSettings:
                 raise ValueError(f"table_crops for {sorted(given)}: need exactly 'left' and 'right'")
             crops = tuple((eye, check_rect(given[eye], self.width, self.height)) for eye in EYES)
             object.__setattr__(self, "table_crops", crops)
+
+    def light_kw(self) -> dict:
+        """The lamp's getCameraImage arguments."""
+        return dict(LIGHT) if self.light is None else self.light.render_kw(LIGHT)
 
     def table_crop_rect(self, eye: str) -> Rect:
         """The eye's table crop rectangle (x0, y0, x1, y1)."""
@@ -138,7 +144,7 @@ class CameraSettings:
             "width": self.width, "height": self.height, "renderer": self.renderer,
             "fov_deg_horizontal": float(self.fov_deg), "fov_deg_vertical": self.vertical_fov_deg,
             "fps": FPS, "shadow": bool(self.shadow), "near": self.near, "far": self.far,
-            "light": {k: list(v) if isinstance(v, tuple) else v for k, v in LIGHT.items()},
+            "light": {k: list(v) if isinstance(v, tuple) else v for k, v in self.light_kw().items()},
             "table_crops": None if self.table_crops is None else {k: list(v) for k, v in self.table_crops},
         }
 
@@ -215,7 +221,7 @@ def check_backdrop(backdrop: TableBackdrop | None, settings: CameraSettings) -> 
 
 def render_frame(bc, camera: CameraView, settings: CameraSettings, segmentation: bool = False,
                  out: np.ndarray | None = None, backdrop: TableBackdrop | None = None) -> Frame:
-    """Render one frame with the settings' renderer and the fixed lighting.
+    """Render one frame with the settings' renderer and lamp (the fixed one unless varied).
 
     ``out``: a C-contiguous uint8 [H, W, 3] array to write the colour image into (say one
     slot of a clip being recorded); the frame's ``rgb`` is then that array. ``backdrop``:
@@ -223,7 +229,7 @@ def render_frame(bc, camera: CameraView, settings: CameraSettings, segmentation:
     """
     view, proj = camera.pybullet_matrices()
     flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
-    render_kw = dict(shadow=int(settings.shadow), renderer=PYBULLET_RENDERER[settings.renderer], **LIGHT)
+    render_kw = dict(shadow=int(settings.shadow), renderer=PYBULLET_RENDERER[settings.renderer], **settings.light_kw())
 
     def draw():
         w, h, rgba, depth, seg = bc.getCameraImage(camera.width, camera.height, view, proj, flags=flags, **render_kw)

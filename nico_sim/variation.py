@@ -1,0 +1,200 @@
+"""Seeded scene variation: the knobs a corpus can vary per episode, their ranges, and one
+episode's drawn values (``SceneVariation``).
+
+Each knob is drawn from its own stream of the episode's variation seed, so adding a knob to
+``--vary`` leaves the values of the others unchanged. Without knobs nothing is drawn and
+every code path is the unvaried one (the same corpus, byte for byte).
+
+Knobs and their default ranges (``DEFAULT_RANGES``; a corpus may narrow or widen them within
+``LIMITS``):
+- ``placement``: where the human puts the object: an offset from the marked spot, uniform in
+  +-``offset_m`` on both table axes, and a yaw uniform in +-``yaw_deg`` (a full turn by
+  default); replaces the small "about 1 cm, 6 degrees" placement of an unvaried episode.
+- ``lighting``: the lamp's direction (azimuth uniform in +-``azimuth_deg`` around the fixed
+  lamp's, elevation in ``elevation_deg``), its diffuse intensity and the ambient term
+  (uniform in their ranges), and its colour temperature in kelvin (uniform, converted to
+  RGB by ``kelvin_rgb``).
+- ``camera``: the head's pose: head_z and head_y offsets (degrees, uniform in +-range) from
+  the pose that looks at the marked spot, held by the head motors, so the logged head
+  positions show them.
+- ``noise``: the read noise an unvaried episode lacks: position jitter of +-1 encoder tick
+  (uniform; Dynamixel MX-64: 4096 ticks a turn, 0.088 deg; the SR-SEED56 wrist and finger
+  servos taken as 10-bit, 0.35 deg) and microphone background noise (Gaussian, at
+  ``mic_dbfs`` dB full scale RMS per channel: a quiet room through NICO's ear microphones,
+  an assumption, not a measurement). Currents are noisy in every episode already
+  (``nico_sim.current``: the drivers' sensor noise and quantisation). The levels are fixed;
+  the noise's seed varies per episode.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+KNOBS = ("placement", "lighting", "camera", "noise")
+
+DEFAULT_RANGES: dict[str, dict[str, object]] = {
+    "placement": {"offset_m": 0.05, "yaw_deg": 180.0},
+    "lighting": {"azimuth_deg": 60.0, "elevation_deg": [35.0, 80.0], "diffuse": [0.2, 0.5],
+                 "ambient": [0.45, 0.75], "kelvin": [2700.0, 6500.0]},
+    "camera": {"head_z_deg": 4.0, "head_y_deg": 4.0},
+    "noise": {"mic_dbfs": -60.0},
+}
+# what a range may be set to (a `--vary-config` outside these is refused)
+LIMITS: dict[str, dict[str, tuple[float, float]]] = {
+    "placement": {"offset_m": (0.0, 0.08), "yaw_deg": (0.0, 180.0)},
+    "lighting": {"azimuth_deg": (0.0, 180.0), "elevation_deg": (10.0, 90.0), "diffuse": (0.0, 1.0),
+                 "ambient": (0.0, 1.0), "kelvin": (1500.0, 10000.0)},
+    "camera": {"head_z_deg": (0.0, 15.0), "head_y_deg": (0.0, 15.0)},
+    "noise": {"mic_dbfs": (-100.0, -20.0)},
+}
+
+MX64_TICK_DEG = 360.0 / 4096
+SR_TICK_DEG = 360.0 / 1024
+# the fixed lamp (nico_sim.render.renderers.LIGHT): direction (0.6, 0.5, 2.0)
+_LAMP_AZIMUTH_DEG = math.degrees(math.atan2(0.5, 0.6))
+
+
+class VariationError(ValueError):
+    """An unknown knob, or a range outside what the knob allows."""
+
+
+def check_knobs(knobs) -> tuple[str, ...]:
+    """The knobs in canonical order; a VariationError naming an unknown one."""
+    knobs = tuple(knobs)
+    for k in knobs:
+        if k not in KNOBS:
+            raise VariationError(f"unknown --vary knob {k!r}: allowed {', '.join(KNOBS)}")
+    return tuple(k for k in KNOBS if k in knobs)
+
+
+def check_ranges(ranges: dict | None) -> dict[str, dict[str, object]]:
+    """The default ranges updated with ``ranges`` (knob -> {name: value}); a VariationError
+    naming any unknown knob or name, or a value outside LIMITS."""
+    out = {k: dict(v) for k, v in DEFAULT_RANGES.items()}
+    for knob, values in (ranges or {}).items():
+        if knob not in KNOBS:
+            raise VariationError(f"unknown knob {knob!r} in the variation ranges: allowed {', '.join(KNOBS)}")
+        for name, value in dict(values).items():
+            if name not in LIMITS[knob]:
+                raise VariationError(f"{knob}.{name}: unknown range; allowed {', '.join(LIMITS[knob])}")
+            lo, hi = LIMITS[knob][name]
+            vals = list(value) if isinstance(value, (list, tuple)) else [value]
+            if not all(isinstance(v, (int, float)) and lo <= v <= hi for v in vals) or \
+                    len(vals) != (2 if isinstance(DEFAULT_RANGES[knob][name], list) else 1) or \
+                    (len(vals) == 2 and vals[0] > vals[1]):
+                shape = "[low, high]" if isinstance(DEFAULT_RANGES[knob][name], list) else "a number"
+                raise VariationError(f"{knob}.{name} = {value!r}: must be {shape} within [{lo}, {hi}]")
+            out[knob][name] = [float(v) for v in vals] if len(vals) == 2 else float(vals[0])
+    return out
+
+
+@dataclass(frozen=True)
+class Light:
+    """The lamp of one episode, in PyBullet's getCameraImage terms."""
+
+    direction: tuple[float, float, float]
+    color: tuple[float, float, float]
+    diffuse: float
+    ambient: float
+    kelvin: float
+
+    def render_kw(self, base: dict) -> dict:
+        return {**base, "lightDirection": self.direction, "lightColor": self.color,
+                "lightDiffuseCoeff": self.diffuse, "lightAmbientCoeff": self.ambient}
+
+
+@dataclass(frozen=True)
+class SceneVariation:
+    """One episode's drawn values; a knob not varied is None."""
+
+    placement: tuple[float, float, float] | None = None  # dx, dy (m), yaw (rad)
+    light: Light | None = None
+    head_offset_deg: tuple[float, float] | None = None  # head_z, head_y
+    noise_seed: int | None = None
+    mic_dbfs: float | None = None
+
+    @property
+    def empty(self) -> bool:
+        return self == SceneVariation()
+
+    def as_record(self) -> dict:
+        """Plain data for a sample's manifest (only the knobs varied)."""
+        out: dict = {}
+        if self.placement is not None:
+            dx, dy, yaw = self.placement
+            out["placement"] = {"dx_m": dx, "dy_m": dy, "yaw_deg": math.degrees(yaw)}
+        if self.light is not None:
+            out["lighting"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.light).items()}
+        if self.head_offset_deg is not None:
+            out["camera"] = {"head_z_offset_deg": self.head_offset_deg[0], "head_y_offset_deg": self.head_offset_deg[1]}
+        if self.noise_seed is not None:
+            out["noise"] = {"seed": self.noise_seed, "position_ticks": 1, "mic_dbfs": self.mic_dbfs}
+        return out
+
+
+def kelvin_rgb(kelvin: float) -> tuple[float, float, float]:
+    """An RGB colour (max component 1) of black-body light at ``kelvin``, from Planck's law
+    integrated against rough R, G, B bands (600, 550, 450 nm), normalised to 6500 K = white."""
+    def planck(lam_nm: float, t: float) -> float:
+        lam = lam_nm * 1e-9
+        return 1.0 / (lam ** 5 * (math.exp(1.4388e-2 / (lam * t)) - 1.0))
+
+    bands = (600.0, 550.0, 450.0)
+    ref = [planck(b, 6500.0) for b in bands]
+    rgb = [planck(b, kelvin) / r for b, r in zip(bands, ref)]
+    top = max(rgb)
+    return tuple(round(c / top, 6) for c in rgb)
+
+
+def _uniform(rng, spec) -> float:
+    if isinstance(spec, list):
+        return float(rng.uniform(spec[0], spec[1]))
+    return float(rng.uniform(-spec, spec))
+
+
+def draw_variation(knobs, seed: int, ranges: dict | None = None) -> SceneVariation:
+    """The values of ``knobs`` for an episode with variation seed ``seed``."""
+    knobs = check_knobs(knobs)
+    ranges = check_ranges(ranges)
+    streams = dict(zip(KNOBS, np.random.SeedSequence(int(seed)).spawn(len(KNOBS))))
+    values: dict = {}
+    if "placement" in knobs:
+        rng, r = np.random.default_rng(streams["placement"]), ranges["placement"]
+        values["placement"] = (_uniform(rng, r["offset_m"]), _uniform(rng, r["offset_m"]),
+                               math.radians(_uniform(rng, r["yaw_deg"])))
+    if "lighting" in knobs:
+        rng, r = np.random.default_rng(streams["lighting"]), ranges["lighting"]
+        az = math.radians(_LAMP_AZIMUTH_DEG + _uniform(rng, r["azimuth_deg"]))
+        el = math.radians(_uniform(rng, r["elevation_deg"]))
+        direction = (round(math.cos(el) * math.cos(az), 6), round(math.cos(el) * math.sin(az), 6),
+                     round(math.sin(el), 6))
+        diffuse, ambient, kelvin = (_uniform(rng, r["diffuse"]), _uniform(rng, r["ambient"]),
+                                    _uniform(rng, r["kelvin"]))
+        values["light"] = Light(direction, kelvin_rgb(kelvin), diffuse, ambient, kelvin)
+    if "camera" in knobs:
+        rng, r = np.random.default_rng(streams["camera"]), ranges["camera"]
+        values["head_offset_deg"] = (_uniform(rng, r["head_z_deg"]), _uniform(rng, r["head_y_deg"]))
+    if "noise" in knobs:
+        values["noise_seed"] = int(streams["noise"].generate_state(1)[0])
+        values["mic_dbfs"] = float(ranges["noise"]["mic_dbfs"])
+    return SceneVariation(**values)
+
+
+def tick_deg(motor_is_mx64: np.ndarray) -> np.ndarray:
+    """Per motor, one encoder tick in degrees (MX-64 or SR-SEED56)."""
+    return np.where(motor_is_mx64, MX64_TICK_DEG, SR_TICK_DEG)
+
+
+def add_position_noise(pos_deg: np.ndarray, mx64: np.ndarray, seed: int) -> np.ndarray:
+    """Position readings [T, motors] with a jitter of +-1 encoder tick (uniform)."""
+    rng = np.random.default_rng([int(seed), 1])
+    return pos_deg + rng.uniform(-1.0, 1.0, pos_deg.shape) * tick_deg(mx64)[None, :]
+
+
+def add_mic_noise(audio: np.ndarray, dbfs: float, seed: int) -> np.ndarray:
+    """Stereo audio with independent Gaussian background noise at ``dbfs`` RMS per channel."""
+    rng = np.random.default_rng([int(seed), 2])
+    sigma = 10.0 ** (dbfs / 20.0)
+    return (audio + rng.normal(0.0, sigma, audio.shape)).astype(audio.dtype)

@@ -1,0 +1,174 @@
+"""Scene variation (`collect run --vary`): each knob changes what it should and nothing else,
+values come from the seed, are recorded, and bad knobs or ranges are one error line."""
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+
+import numpy as np
+import pytest
+
+from collect import layout
+from collect.corpus.verify import verify_corpus
+from nico_sim.motors import EMIL_MOTORS, MOTORS, MX64
+from nico_sim.recording import RecordingSettings, record_sample
+from nico_sim.render.cameras import CameraSettings
+from nico_sim.variation import (
+    KNOBS,
+    MX64_TICK_DEG,
+    SR_TICK_DEG,
+    VariationError,
+    check_ranges,
+    draw_variation,
+    kelvin_rgb,
+)
+
+OBJECT, ACTION, SEED = "big_yellow die", "push", 20
+HEAD = [EMIL_MOTORS.index("head_z"), EMIL_MOTORS.index("head_y")]
+ARM = [i for i in range(len(EMIL_MOTORS)) if i not in HEAD]
+
+
+# ---------------------------------------------------------------------------------------
+# drawing
+# ---------------------------------------------------------------------------------------
+
+def test_the_same_seed_draws_the_same_values_and_another_seed_others():
+    a, b, c = (draw_variation(KNOBS, s) for s in (7, 7, 8))
+    assert a == b and a != c
+    assert a.placement != c.placement and a.light != c.light and a.head_offset_deg != c.head_offset_deg
+
+
+def test_a_knob_added_leaves_the_other_knobs_values_as_they_were():
+    alone = draw_variation(["lighting"], 3)
+    together = draw_variation(["placement", "lighting", "noise"], 3)
+    assert together.light == alone.light and together.placement is not None
+
+
+def test_drawn_values_stay_in_their_ranges():
+    ranges = check_ranges({"placement": {"offset_m": 0.02}, "lighting": {"kelvin": [3000, 4000]}})
+    for seed in range(50):
+        v = draw_variation(["placement", "lighting", "camera"], seed, ranges)
+        dx, dy, yaw = v.placement
+        assert abs(dx) <= 0.02 and abs(dy) <= 0.02 and abs(yaw) <= math.pi
+        assert 3000 <= v.light.kelvin <= 4000 and 0.2 <= v.light.diffuse <= 0.5
+        assert math.isclose(np.linalg.norm(v.light.direction), 1.0, abs_tol=1e-5) and v.light.direction[2] > 0
+        assert all(abs(d) <= 4.0 for d in v.head_offset_deg)
+
+
+def test_warmer_light_is_redder():
+    warm, neutral = kelvin_rgb(2700), kelvin_rgb(6500)
+    assert neutral == (1.0, 1.0, 1.0)
+    assert warm[0] == 1.0 and warm[2] < warm[1] < 1.0
+
+
+@pytest.mark.parametrize("ranges, part", [
+    ({"colour": {}}, "unknown knob 'colour'"),
+    ({"placement": {"radius": 1}}, "placement.radius: unknown range"),
+    ({"placement": {"offset_m": 0.5}}, "placement.offset_m = 0.5"),
+    ({"lighting": {"kelvin": [6000, 3000]}}, "lighting.kelvin"),
+    ({"lighting": {"kelvin": 4000}}, "[low, high]"),
+])
+def test_a_range_out_of_its_limits_is_refused_by_name(ranges, part):
+    with pytest.raises(VariationError, match=part.replace("[", r"\[").replace(".", r"\.")):
+        check_ranges(ranges)
+
+
+# ---------------------------------------------------------------------------------------
+# each knob in a recording
+# ---------------------------------------------------------------------------------------
+
+SETTINGS = RecordingSettings(camera=CameraSettings(width=48, height=36), teacher=False, audio=True)
+
+
+@pytest.fixture(scope="module")
+def base():
+    return record_sample(OBJECT, ACTION, SEED, SETTINGS)
+
+
+def _varied(knob: str):
+    return record_sample(OBJECT, ACTION, SEED, SETTINGS, variation=draw_variation([knob], 11))
+
+
+def test_lighting_changes_the_pixels_and_nothing_else(base):
+    rec = _varied("lighting")
+    assert not np.array_equal(rec.right, base.right) and not np.array_equal(rec.left, base.left)
+    assert np.array_equal(rec.episode.position_deg, base.episode.position_deg)
+    assert np.array_equal(rec.episode.current, base.episode.current)
+    assert np.array_equal(rec.audio, base.audio)
+    assert rec.variation["lighting"]["kelvin"] == draw_variation(["lighting"], 11).light.kelvin
+    assert rec.camera_record["light"]["lightColor"] == list(draw_variation(["lighting"], 11).light.color)
+
+
+def test_placement_moves_the_object_and_the_arms_path(base):
+    v = draw_variation(["placement"], 11)
+    rec = _varied("placement")
+    moved = rec.episode.object_position[0, :2] - base.episode.object_position[0, :2]
+    assert np.linalg.norm(moved) > 0.01  # the drawn offset is centimetres, the unvaried one millimetres
+    assert rec.episode.placement.yaw == v.placement[2]
+    assert not np.array_equal(rec.episode.position_deg[:, ARM], base.episode.position_deg[:, ARM])
+    assert rec.boxes[0] != base.boxes[0]  # the ground-truth box moves with it
+
+
+def test_camera_turns_the_head_which_the_logged_head_positions_show(base):
+    v = draw_variation(["camera"], 11)
+    rec = _varied("camera")
+    logged = rec.episode.position_deg[0, HEAD] - base.episode.position_deg[0, HEAD]
+    scale = np.array([MOTORS[EMIL_MOTORS[i]].sign * MOTORS[EMIL_MOTORS[i]].scale for i in HEAD])
+    assert np.allclose(logged, scale * np.array(v.head_offset_deg), atol=0.05)
+    assert not np.array_equal(rec.right, base.right)
+    assert np.array_equal(rec.episode.position_deg[:, ARM], base.episode.position_deg[:, ARM])
+
+
+def test_noise_changes_the_streams_by_its_level_and_not_the_video(base):
+    v = draw_variation(["noise"], 11)
+    rec = _varied("noise")
+    assert np.array_equal(rec.right, base.right)
+    jitter = rec.episode.position_deg - base.episode.position_deg
+    tick = np.array([MX64_TICK_DEG if MOTORS[m].servo == MX64 else SR_TICK_DEG for m in EMIL_MOTORS])
+    assert np.any(jitter != 0) and np.all(np.abs(jitter) <= tick[None, :] + 1e-9)
+    assert np.array_equal(rec.episode.current, base.episode.current)
+    residual = (rec.audio - base.audio).astype(np.float64)
+    rms_dbfs = 20 * np.log10(np.sqrt(np.mean(residual ** 2)))
+    assert abs(rms_dbfs - v.mic_dbfs) < 0.5
+
+
+# ---------------------------------------------------------------------------------------
+# through collect run
+# ---------------------------------------------------------------------------------------
+
+TINY_VARIED = ["--objects", OBJECT, "--actions", ACTION, "--trials", "1", "--resolution", "48x36",
+               "--vgg-weights", "random", "--vgg-size", "32", "--workers", "1", "--quiet"]
+
+
+def test_a_varied_corpus_records_its_values_and_verifies(tmp_path):
+    from collect.cli import main
+
+    out = tmp_path / "corpus"
+    assert main(["run", "--out", str(out), *TINY_VARIED, "--vary", "lighting,placement"]) == 0
+    assert verify_corpus(out)[0] == []
+    manifest = json.loads((out / ACTION / str(SEED) / layout.MANIFEST_FILE).read_text())
+    drawn = manifest["variation"]
+    assert set(drawn) == {"placement", "lighting"}
+    assert manifest["placement"]["yaw"] == pytest.approx(math.radians(drawn["placement"]["yaw_deg"]))
+    settings = json.loads(layout.state_path(out, layout.SETTINGS_FILE).read_text())
+    assert settings["vary"] == ["placement", "lighting"] and settings["vary_ranges"]["placement"]["offset_m"] == 0.05
+    with sqlite3.connect(out / layout.DB_FILE) as conn:
+        (column,) = conn.execute("SELECT variation FROM sample").fetchone()
+    assert json.loads(column) == drawn
+    # the same corpus again without --vary is another corpus: refused
+    assert main(["run", "--out", str(out), *TINY_VARIED]) == 2
+
+
+@pytest.mark.parametrize("extra, part", [
+    (["--vary", "colour"], "unknown --vary knob 'colour'"),
+    (["--vary-config", "CONFIG"], "without --vary"),
+    (["--vary", "placement", "--vary-config", "CONFIG"], "placement.offset_m = 0.5"),
+])
+def test_bad_variation_input_is_one_error_line_and_writes_nothing(tmp_path, cli_error, extra, part):
+    config = tmp_path / "ranges.toml"
+    config.write_text("[placement]\noffset_m = 0.5\n")
+    out = tmp_path / "corpus"
+    line = cli_error(["run", "--out", str(out), *TINY_VARIED, *[str(config) if a == "CONFIG" else a for a in extra]])
+    assert part in line
+    assert not out.exists() or not any(out.iterdir())
