@@ -221,6 +221,37 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _import_emil(args: argparse.Namespace) -> int:
+    """Bring a folder of NICO's real recorder into a project corpus (``collect.emil_import``)."""
+    from collect.emil_import.importer import import_emil, plan_import
+
+    try:
+        plan = plan_import(args.src, args.out, vgg_weights=args.vgg_weights, vgg_size=args.vgg_size,
+                           vgg_view=args.vgg_view, vgg_precision=args.vgg_precision, workers=args.workers)
+    except PlanError as exc:
+        return _error(str(exc))
+    if args.vgg_weights == "auto" and plan.corpus.vgg_weights == "random":
+        print("warning: ImageNet VGG16 weights are not cached; visual features use random VGG16 weights "
+              f"(seed 0); put torchvision's file at {imagenet_cache_path()} or use --vgg-weights imagenet",
+              file=sys.stderr)
+    try:
+        summary = import_emil(plan, quiet=args.quiet)
+    except PlanError as exc:
+        return _error(str(exc))
+    except KeyboardInterrupt:
+        print("interrupted: run the same command again to finish the import", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        if exc.errno not in NO_SPACE:
+            raise
+        print(f"error: {exc.filename or plan.out}: {exc.strerror}: free some space and run the same command "
+              "again (the complete samples are kept; nothing half-written is)", file=sys.stderr)
+        return 1
+    for line in summary.lines():
+        print(line)
+    return 1 if summary.skipped or not summary.corpus_samples else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m collect", description=__doc__,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -290,6 +321,15 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--out", required=True, help="a new (or empty) folder")
     export.add_argument("--quiet", action="store_true", help="no progress lines")
     export.set_defaults(func=_export)
+    emil = sub.add_parser("import-emil", help="a folder of NICO's real multimodal recorder (EMIL) as a corpus "
+                          "(resumable; samples failing EMIL's rules are listed and left out)")
+    emil.add_argument("src", help="the recorder's folder: multimodal_experiment.db and <action>/<number>/ folders")
+    emil.add_argument("--out", required=True, help="corpus folder (new, empty, or an earlier import of SRC)")
+    _vision_options(emil, size_default=CorpusPlan.vgg_size)
+    emil.set_defaults(vgg_view="table")  # real data have no ground-truth boxes: table or full
+    emil.add_argument("--workers", type=int, help="worker processes for fc6 (default: all cores)")
+    emil.add_argument("--quiet", action="store_true", help="no progress lines")
+    emil.set_defaults(func=_import_emil)
     return parser
 
 
