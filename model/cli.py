@@ -1,4 +1,4 @@
-"""Command line of the trainer: ``python -m model {train,table1,table2,probe,figures,synth}``.
+"""Command line of the trainer: ``python -m model {train,table1,table2,generalisation,probe,evaluate,figures,synth}``.
 
 Bad input (missing corpus, unknown modality, a corpus lacking a modality, a malformed GloVe
 file, ...) prints one line on stderr and exits with code 2.
@@ -138,6 +138,13 @@ def build_parser() -> argparse.ArgumentParser:
     probe.add_argument("--out", default=None, help="folder for probe.md and probe.csv "
                        "(default runs/probe)")
 
+    evaluate = sub.add_parser("evaluate", help="a finished run's split models on every sample of another "
+                              "corpus (sim-to-real: a real EMIL corpus from `collect import-emil`)")
+    evaluate.add_argument("run_dir", help="a finished run directory of `model train`")
+    evaluate.add_argument("--corpus", required=True, help="the corpus to test on (packed/original.npz)")
+    evaluate.add_argument("--out", default=None, help="the evaluation's JSON file "
+                          "(default RUNDIR/evaluation-<corpus name>.json)")
+
     figures = sub.add_parser("figures", help="figures of a finished run")
     figures.add_argument("run_dir")
     figures.add_argument("--split", type=int, default=0, help="split to draw, >= 0 (default %(default)s)")
@@ -249,7 +256,8 @@ def _check_out(value: str | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    _check_out(getattr(args, "out", None))
+    if args.command != "evaluate":  # its --out is a file
+        _check_out(getattr(args, "out", None))
     if args.command == "synth":
         for flag, value, least in (("--samples", args.samples, 1), ("--max-len", args.max_len, 2),
                                    ("--teacher-variants", args.teacher_variants, 0)):
@@ -261,6 +269,13 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.command == "probe":
         return _probe(args)
+    if args.command == "evaluate":
+        from model.transfer import evaluate_run, format_evaluation
+
+        result = evaluate_run(args.run_dir, args.corpus, args.out)
+        print(format_evaluation(result))
+        print(f"written: {result['path']}")
+        return 0
     if args.command == "figures":
         from model.figures import make_figures
 
