@@ -44,7 +44,7 @@ from collect.sample import reader
 from collect.vision.vgg_features import PRECISIONS, imagenet_cache_path
 from collect.vision.views import VIEWS
 from nico_sim.render.renderers import RENDERERS
-from nico_sim.variation import KNOBS
+from nico_sim.variation import KNOBS, SCENE_VARIANTS
 
 PRESETS = {
     # a few samples at low resolution for CI and smoke tests (about 1-2 minutes on 2 cores)
@@ -75,7 +75,8 @@ def _run(args: argparse.Namespace) -> int:
             teacher=args.teacher, teacher_camera=args.teacher_camera, features=args.features,
             vgg_weights=args.vgg_weights, vgg_size=pick("vgg_size", CorpusPlan.vgg_size),
             vgg_view=args.vgg_view, vgg_precision=args.vgg_precision, png_frames=args.png_frames,
-            plots=args.plots, packed_sm=args.packed_sm, vary=args.vary, vary_config=args.vary_config)
+            plots=args.plots, packed_sm=args.packed_sm, vary=args.vary, vary_config=args.vary_config,
+            scene_variants=args.scene_variant)
     except PlanError as exc:
         return _error(str(exc))
     return _execute(plan, args)
@@ -95,7 +96,8 @@ def _features(args: argparse.Namespace) -> int:
             renderer=s["renderer"], teacher=s["teacher_data"], teacher_camera=s["teacher_camera"],
             features=True, vgg_weights=args.vgg_weights, vgg_size=args.vgg_size, vgg_view=args.vgg_view,
             vgg_precision=args.vgg_precision, png_frames=s["png_frames"], packed_sm=s["packed_sm"],
-            vary=",".join(s.get("vary", [])), vary_ranges=s.get("vary_ranges"), vision_change=True)
+            vary=",".join(s.get("vary", [])), vary_ranges=s.get("vary_ranges"),
+            scene_variants=",".join(s.get("scene_variants", [])), vision_change=True)
     except PlanError as exc:
         return _error(str(exc))
     return _execute(plan, args)
@@ -282,6 +284,9 @@ def build_parser() -> argparse.ArgumentParser:
                           f"manifest: {', '.join(KNOBS)} (default: none, the fixed scene)")
     run.add_argument("--vary-config", metavar="FILE.toml", help="ranges of the varied knobs: a table per knob "
                      "(docs/collect.md lists the keys, defaults and limits)")
+    run.add_argument("--scene-variant", default="", metavar="V[,V...]",
+                     help=f"CALVIN-style fixed scenes ({', '.join(SCENE_VARIANTS)}; A is the unvaried one): every "
+                          "(object, action) is recorded --trials times in each, trial t in the t-th variant in turn")
     run.add_argument("--png-frames", action="store_true", help="also write raw camera1/ camera2/ PNG frames")
     run.add_argument("--plots", action="store_true", help="write overview figures into <out>/plots/")
     run.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -28,6 +28,8 @@ FORMAT_VERSION = 1
 STREAM_DIMS: dict[str, int] = {"au": 13, "sm": 16, "vi": 19}
 MODALITIES: tuple[str, ...] = tuple(STREAM_DIMS)
 _STRING_FIELDS = ("labels", "sample_id", "action", "object_name", "object_shape", "object_color")
+# per-row strings only some corpora have: the scene variant of a corpus recorded with --scene-variant
+_OPTIONAL_STRING_FIELDS = ("scene_variant",)
 # Optional per-row object properties (float [N]; absent in sets written before they existed):
 # the mass in kg and the softness in [0, 1] of the object, from the catalog.
 _PROPERTY_FIELDS = ("object_mass", "object_softness")
@@ -57,6 +59,7 @@ class PackedSet:
     vi: np.ndarray | None = None
     object_mass: np.ndarray | None = None
     object_softness: np.ndarray | None = None
+    scene_variant: np.ndarray | None = None  # [N] str, corpora recorded with --scene-variant only
     phoneme_inventory: np.ndarray = dataclasses.field(
         default_factory=lambda: np.array(PHONEME_INVENTORY))
     format_version: int = FORMAT_VERSION
@@ -150,7 +153,7 @@ class PackedSet:
             raise CorpusError("phonemes must be padded with -1 after phoneme_lengths[i]")
         if self.words.ndim != 2 or self.words.shape[0] != n:
             raise CorpusError(f"words has shape {tuple(self.words.shape)}; expected [{n}, {MAX_WORDS}]")
-        for name in _STRING_FIELDS + _PROPERTY_FIELDS:
+        for name in _STRING_FIELDS + _PROPERTY_FIELDS + _OPTIONAL_STRING_FIELDS:
             value = getattr(self, name)
             if value is not None and value.shape != (n,):
                 raise CorpusError(f"{name} has shape {tuple(value.shape)}; expected [{n}]")
@@ -179,6 +182,9 @@ def write_packed(path: str | Path, packed: PackedSet) -> Path:
     for name in _PROPERTY_FIELDS:
         if getattr(packed, name) is not None:
             arrays[name] = getattr(packed, name).astype(np.float32)
+    for name in _OPTIONAL_STRING_FIELDS:
+        if getattr(packed, name) is not None:
+            arrays[name] = getattr(packed, name).astype(str)
     for m in packed.modalities:
         arrays[m] = getattr(packed, m).astype(np.float32)
     with atomic.atomic_file(path) as tmp, open(tmp, "wb") as handle:
@@ -208,7 +214,7 @@ def load_packed(corpus_dir: str | Path, teacher: bool = False) -> PackedSet:
         raise CorpusError(f"packed set {path} lacks array(s): {', '.join(missing)}")
     fields = {name: arrays[name] for name in required if name != "format_version"}
     fields["format_version"] = int(arrays["format_version"])
-    for m in MODALITIES + _PROPERTY_FIELDS:
+    for m in MODALITIES + _PROPERTY_FIELDS + _OPTIONAL_STRING_FIELDS:
         fields[m] = arrays.get(m)
     packed = PackedSet(**fields)
     try:
@@ -257,4 +263,5 @@ def pack_rows(rows: list[dict], vocabulary: Sequence[str] = (), steps: int | Non
         object_color=col("object_color"), vocabulary=np.array(vocab),
         au=streams.get("au"), sm=streams.get("sm"), vi=streams.get("vi"),
         object_mass=col("object_mass").astype(np.float32),
-        object_softness=col("object_softness").astype(np.float32))
+        object_softness=col("object_softness").astype(np.float32),
+        scene_variant=col("scene_variant") if any(r.get("scene_variant") for r in rows) else None)

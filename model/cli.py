@@ -19,7 +19,7 @@ from model.draws import draw_dir
 from model.errors import ModelError
 from model.fused import IMPLEMENTATIONS, PRECISION_CHOICES, resolve_precision
 from model.input_norm import INPUT_NORMS
-from model.splits import HOLDOUTS
+from model.splits import HOLDOUTS, check_holdout
 
 PROG = "nico-model"
 TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConfig.modalities),
@@ -37,6 +37,14 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+def _holdout(value: str) -> str:
+    try:
+        check_holdout(value)
+    except ModelError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return value
+
+
 def _protocol_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--corpus", required=True, help="corpus directory holding packed/*.npz")
     p.add_argument("--splits", type=int, default=None,
@@ -49,11 +57,12 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    f"(default {TrainConfig.patience})")
     p.add_argument("--seed", type=int, default=None,
                    help=f"split k uses seed+k (default {TrainConfig.seed})")
-    p.add_argument("--holdout", choices=HOLDOUTS, default=None,
+    p.add_argument("--holdout", type=_holdout, default=None, metavar="{sample,pair,object,variant:V}",
                    help="what the validation and test parts hold out: sample (the paper's: random "
                    "recorded samples, whose twin trial is often in training), pair (whole (action, "
-                   "object) pairs, each action and object seen in other pairs) or object (whole "
-                   "objects, every word of their names seen in other objects' labels) "
+                   "object) pairs, each action and object seen in other pairs), object (whole "
+                   "objects, every word of their names seen in other objects' labels) or variant:V "
+                   "(test on scene variant V, train on the others: CALVIN's ABC->D) "
                    f"(default {TrainConfig.holdout})")
     p.add_argument("--restarts", type=int, default=None,
                    help="re-initialisations of a split whose patience runs out below the stall line "

@@ -19,7 +19,7 @@ from model.ctrnn import VARIANTS
 from model.errors import ModelError
 from model.fused import IMPLEMENTATIONS, PRECISIONS
 from model.input_norm import INPUT_NORMS
-from model.splits import HOLDOUTS
+from model.splits import check_holdout
 
 REPRESENTATIONS: tuple[str, ...] = ("phonetic", "word")
 LOSSES: tuple[str, ...] = ("ce", "mse")
@@ -153,8 +153,7 @@ class TrainConfig:
                 raise ModelError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
         if self.patience < 1:
             raise ModelError(f"--patience must be at least 1, got {self.patience}")
-        if self.holdout not in HOLDOUTS:
-            raise ModelError(f"unknown hold-out protocol {self.holdout!r}; allowed: {', '.join(HOLDOUTS)}")
+        check_holdout(self.holdout)
         if self.restarts < 0:
             raise ModelError(f"--restarts must be at least 0, got {self.restarts}")
         if self.learning_rate <= 0:

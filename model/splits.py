@@ -14,6 +14,11 @@ Three protocols (``HOLDOUTS``), each drawing ``round(0.75 G)`` groups for traini
   actions; every word of a held-out object's name occurs in the training labels of other
   objects ("red car" after "red ball" and "blue car").
 
+A fourth, ``variant:V`` (CALVIN's ABC->D), needs a corpus recorded with ``collect run
+--scene-variant``: the test part is every row of scene variant V, training and validation
+are the other variants' samples drawn at random (validation 1/7 of them, as 12.5 % of the
+whole is of the 87.5 % outside test); ``unknown`` lists test label words never in training.
+
 For ``pair`` and ``object`` the held-out parts (validation and test alike: validation
 chooses the weights, so it asks the same question as test) are drawn again, with the same
 seed's generator, until every held-out group's parts are known from training; where no draw
@@ -30,6 +35,7 @@ import numpy as np
 from model.errors import ModelError
 
 HOLDOUTS: tuple[str, ...] = ("sample", "pair", "object")
+VARIANT_HOLDOUT = "variant:"  # + a scene variant's name: that variant is the test part
 MAX_ATTEMPTS = 1000  # draws of the held-out groups before the best one is kept
 _PARTS = ("val", "test")
 
@@ -77,14 +83,54 @@ class SplitKeys:
     object_name: np.ndarray
     object_words: tuple[tuple[str, ...], ...]  # the label's words after the verb
     labels: np.ndarray
+    scene_variant: np.ndarray | None = None  # corpora recorded with --scene-variant
 
     @classmethod
     def of(cls, packed) -> SplitKeys:
         """The keys of a :class:`collect.packed.PackedSet`."""
         words = tuple(tuple(str(w) for w in row[1:] if str(w)) for row in packed.words)
+        variant = getattr(packed, "scene_variant", None)
         return cls(np.asarray(packed.sample_id).astype(str), np.asarray(packed.action).astype(str),
                    np.asarray(packed.object_name).astype(str), words,
-                   np.asarray(packed.labels).astype(str))
+                   np.asarray(packed.labels).astype(str), None if variant is None else np.asarray(variant).astype(str))
+
+
+def check_holdout(holdout: str) -> None:
+    """A ModelError unless ``holdout`` is one of HOLDOUTS or ``variant:<name>``."""
+    if holdout in HOLDOUTS or (holdout.startswith(VARIANT_HOLDOUT) and len(holdout) > len(VARIANT_HOLDOUT)):
+        return
+    raise ModelError(f"unknown hold-out protocol {holdout!r}; allowed: {', '.join(HOLDOUTS)}, "
+                     f"or {VARIANT_HOLDOUT}V (a scene variant as the test part)")
+
+
+def _variant_split(keys: SplitKeys, holdout: str, seed: int, fractions: tuple[float, float, float]) -> Split:
+    variant = holdout[len(VARIANT_HOLDOUT):]
+    if keys.scene_variant is None:
+        raise ModelError(f"--holdout {holdout}: the corpus has no scene variants (record it with "
+                         "`collect run --scene-variant A,B,C,D`)")
+    present = sorted(set(keys.scene_variant.tolist()))
+    if variant not in present or len(present) < 2:
+        raise ModelError(f"--holdout {holdout}: the corpus's scene variants are {', '.join(present)}; "
+                         "name one of them, with at least one other to train on")
+    test_rows = keys.scene_variant == variant
+    rest = np.flatnonzero(~test_rows)
+    groups, inverse = np.unique(keys.sample_id[rest], return_inverse=True)
+    n = len(groups)
+    n_val = max(1, int(round(fractions[1] / (1.0 - fractions[2]) * n)))
+    if n - n_val < 1:
+        raise ModelError(f"--holdout {holdout}: too few samples outside variant {variant} to train on")
+    order = np.random.default_rng(seed).permutation(n)
+    val_groups = np.zeros(n, dtype=bool)
+    val_groups[order[:n_val]] = True
+    val = rest[val_groups[inverse]]
+    train = rest[~val_groups[inverse]]
+    test = np.flatnonzero(test_rows)
+    known = {w for i in train for w in keys.object_words[i]} | set(keys.action[train].tolist())
+    unseen = sorted({w for i in test for w in (keys.action[i], *keys.object_words[i])} - known)
+    return Split(int(seed), train, val, test, holdout,
+                 {"val": [f"{len(val)} samples of {', '.join(v for v in present if v != variant)}"],
+                  "test": [f"variant {variant}"]},
+                 {"val": [], "test": unseen}, 1, seen_label_fraction(keys.labels, train, test))
 
 
 def _counts(n: int, fractions: tuple[float, float, float]) -> tuple[int, int]:
@@ -146,8 +192,9 @@ def make_holdout_split(keys: SplitKeys, holdout: str, seed: int,
                        fractions: tuple[float, float, float] = (0.75, 0.125, 0.125),
                        max_attempts: int = MAX_ATTEMPTS) -> Split:
     """Draw one split of the rows under ``holdout`` (one of :data:`HOLDOUTS`) with ``seed``."""
-    if holdout not in HOLDOUTS:
-        raise ModelError(f"unknown hold-out protocol {holdout!r}; allowed: {', '.join(HOLDOUTS)}")
+    check_holdout(holdout)
+    if holdout.startswith(VARIANT_HOLDOUT):
+        return _variant_split(keys, holdout, seed, fractions)
     if holdout == "sample":
         split = make_split(keys.sample_id, seed, fractions)
         return Split(split.seed, split.train, split.val, split.test,

@@ -126,6 +126,9 @@ def run_episode(
     robot, bc = world.robot, world.bc
     variation = variation or SceneVariation()
     placement = Placement(*variation.placement) if variation.placement is not None else draw_placement(placement_seed)
+    if variation.placement_shift is not None:  # a scene variant's own spot, the human's noise on top
+        placement = Placement(placement.dx + variation.placement_shift[0], placement.dy + variation.placement_shift[1],
+                              placement.yaw)
     obj = spawn(world, object_name, placement_seed, settle=False, placement=placement)
     if on_object is not None:
         on_object(obj)

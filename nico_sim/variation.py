@@ -24,11 +24,14 @@ Knobs and their default ranges (``DEFAULT_RANGES``; a corpus may narrow or widen
   an assumption, not a measurement). Currents are noisy in every episode already
   (``nico_sim.current``: the drivers' sensor noise and quantisation). The levels are fixed;
   the noise's seed varies per episode.
+
+``SCENE_VARIANTS`` are four fixed scenes (CALVIN-style A-D; A the unvaried one), each a
+``SceneVariation`` with its own lamp, head pose and spot on the table.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
@@ -114,6 +117,8 @@ class SceneVariation:
     head_offset_deg: tuple[float, float] | None = None  # head_z, head_y
     noise_seed: int | None = None
     mic_dbfs: float | None = None
+    placement_shift: tuple[float, float] | None = None  # dx, dy (m) added to the human placement
+    scene_variant: str | None = None  # the preset (SCENE_VARIANTS) these values come from
 
     @property
     def empty(self) -> bool:
@@ -131,7 +136,16 @@ class SceneVariation:
             out["camera"] = {"head_z_offset_deg": self.head_offset_deg[0], "head_y_offset_deg": self.head_offset_deg[1]}
         if self.noise_seed is not None:
             out["noise"] = {"seed": self.noise_seed, "position_ticks": 1, "mic_dbfs": self.mic_dbfs}
+        if self.placement_shift is not None:
+            out["placement_shift"] = {"dx_m": self.placement_shift[0], "dy_m": self.placement_shift[1]}
+        if self.scene_variant is not None:
+            out["scene_variant"] = self.scene_variant
         return out
+
+    def merged(self, other: SceneVariation) -> SceneVariation:
+        """These values, with ``other``'s wherever it sets one."""
+        return replace(self, **{f.name: getattr(other, f.name) for f in fields(other)
+                                if getattr(other, f.name) is not None})
 
 
 def kelvin_rgb(kelvin: float) -> tuple[float, float, float]:
@@ -198,3 +212,35 @@ def add_mic_noise(audio: np.ndarray, dbfs: float, seed: int) -> np.ndarray:
     rng = np.random.default_rng([int(seed), 2])
     sigma = 10.0 ** (dbfs / 20.0)
     return (audio + rng.normal(0.0, sigma, audio.shape)).astype(audio.dtype)
+
+
+# CALVIN-style fixed scenes (`collect run --scene-variant A,B,C,D`): each differs from the
+# others in the lamp, the head's pose and where on the table the object is put (the human's
+# small placement noise on top); A is the unvaried scene. The knobs a variant fixes cannot be
+# drawn by --vary as well.
+SCENE_VARIANTS: dict[str, SceneVariation] = {
+    "A": SceneVariation(scene_variant="A"),
+    "B": SceneVariation(light=Light((-0.55, 0.55, 0.63), kelvin_rgb(3000.0), 0.30, 0.55, 3000.0),
+                        head_offset_deg=(3.0, 0.0), placement_shift=(0.0, 0.03), scene_variant="B"),
+    "C": SceneVariation(light=Light((0.15, 0.0, 0.99), kelvin_rgb(6500.0), 0.45, 0.70, 6500.0),
+                        head_offset_deg=(0.0, -3.0), placement_shift=(0.03, 0.0), scene_variant="C"),
+    "D": SceneVariation(light=Light((0.35, -0.75, 0.56), kelvin_rgb(4200.0), 0.25, 0.50, 4200.0),
+                        head_offset_deg=(-3.0, 2.0), placement_shift=(-0.02, -0.03), scene_variant="D"),
+}
+VARIANT_KNOBS = ("placement", "lighting", "camera")  # what the variants fix
+
+
+def check_scene_variants(names, knobs=()) -> tuple[str, ...]:
+    """The variants named (in the order given); a VariationError for an unknown or repeated
+    one, or a --vary knob that the variants fix."""
+    names = tuple(names)
+    for v in names:
+        if v not in SCENE_VARIANTS:
+            raise VariationError(f"unknown --scene-variant {v!r}: allowed {', '.join(SCENE_VARIANTS)}")
+    if len(set(names)) != len(names):
+        raise VariationError(f"--scene-variant {','.join(names)}: a variant named twice")
+    clash = [k for k in knobs if k in VARIANT_KNOBS]
+    if names and clash:
+        raise VariationError(f"--vary {','.join(clash)} with --scene-variant: the variants fix "
+                             f"{', '.join(VARIANT_KNOBS)}; vary only {', '.join(k for k in KNOBS if k not in VARIANT_KNOBS)}")
+    return names

@@ -17,6 +17,7 @@ from nico_sim.render.cameras import CameraSettings
 from nico_sim.variation import (
     KNOBS,
     MX64_TICK_DEG,
+    SCENE_VARIANTS,
     SR_TICK_DEG,
     VariationError,
     check_ranges,
@@ -172,3 +173,88 @@ def test_bad_variation_input_is_one_error_line_and_writes_nothing(tmp_path, cli_
     line = cli_error(["run", "--out", str(out), *TINY_VARIED, *[str(config) if a == "CONFIG" else a for a in extra]])
     assert part in line
     assert not out.exists() or not any(out.iterdir())
+
+
+# ---------------------------------------------------------------------------------------
+# scene variants (CALVIN-style) and the variant hold-out
+# ---------------------------------------------------------------------------------------
+
+def test_scene_variants_record_one_trial_each_and_pack_their_names(tmp_path):
+    from collect.cli import main
+    from collect.packed import load_packed
+
+    out = tmp_path / "corpus"
+    assert main(["run", "--out", str(out), *TINY_VARIED, "--scene-variant", "A,B"]) == 0
+    assert verify_corpus(out)[0] == []
+    manifests = {d.name: json.loads((d / layout.MANIFEST_FILE).read_text()) for d in layout.list_sample_dirs(out)}
+    by_trial = {m["trial"]: m for m in manifests.values()}
+    assert sorted(by_trial) == [1, 2]  # --trials 1 in each of 2 variants
+    assert by_trial[1]["variation"] == {"scene_variant": "A"}
+    b = by_trial[2]["variation"]
+    assert b["scene_variant"] == "B" and b["placement_shift"] == {"dx_m": 0.0, "dy_m": 0.03}
+    assert by_trial[2]["camera"]["light"]["lightColor"] == list(SCENE_VARIANTS["B"].light.color)
+    packed = load_packed(out)
+    trial_of = {f"{m['action']}/{m['sample_number']}": m["trial"] for m in manifests.values()}
+    assert [{1: "A", 2: "B"}[trial_of[s]] for s in packed.sample_id] == packed.scene_variant.tolist()
+
+
+@pytest.mark.parametrize("extra, part", [
+    (["--scene-variant", "E"], "unknown --scene-variant 'E'"),
+    (["--scene-variant", "A,A"], "a variant named twice"),
+    (["--scene-variant", "A,B", "--vary", "lighting"], "the variants fix"),
+])
+def test_bad_scene_variants_are_one_error_line(tmp_path, cli_error, extra, part):
+    out = tmp_path / "corpus"
+    assert part in cli_error(["run", "--out", str(out), *TINY_VARIED, *extra])
+    assert not out.exists() or not any(out.iterdir())
+
+
+def _variant_corpus(tmp_path):
+    from collect.corpus.synthetic import make_synthetic_corpus
+    from collect.layout import packed_path
+    from collect.packed import load_packed, write_packed
+
+    corpus = make_synthetic_corpus(tmp_path / "synth", 48, 0, max_len=40)
+    packed = load_packed(corpus)
+    packed.scene_variant = np.array(["ABCD"[i % 4] for i in range(packed.n_pairs)])
+    write_packed(packed_path(corpus, False), packed)
+    return corpus, packed
+
+
+def test_the_variant_holdout_tests_on_one_variant_and_trains_on_the_others(tmp_path):
+    from model.splits import SplitKeys, make_holdout_split
+
+    _, packed = _variant_corpus(tmp_path)
+    keys = SplitKeys.of(packed)
+    splits = [make_holdout_split(keys, "variant:D", seed) for seed in (0, 1)]
+    for s in splits:
+        assert set(packed.scene_variant[s.test]) == {"D"} and len(s.test) == int((packed.scene_variant == "D").sum())
+        assert "D" not in set(packed.scene_variant[s.train]) | set(packed.scene_variant[s.val])
+        outside = len(s.train) + len(s.val)
+        assert len(s.val) == round(outside / 7)  # 12.5 % of the whole is 1/7 of the 87.5 % outside test
+        assert set(s.train).isdisjoint(s.val)
+    assert not np.array_equal(splits[0].val, splits[1].val)  # the seed draws validation, test stays
+
+
+def test_model_train_with_the_variant_holdout_records_it(tmp_path):
+    from model.cli import main as model_main
+
+    corpus, packed = _variant_corpus(tmp_path)
+    run = tmp_path / "run"
+    assert model_main(["train", "--corpus", str(corpus), "--splits", "2", "--epochs", "2", "--holdout", "variant:C",
+                       "--out", str(run), "--no-progress", "--threads", "1"]) == 0
+    results = json.loads((run / "results.json").read_text())
+    assert results["holdout"] == "variant:C"
+    for s in json.loads((run / "splits.json").read_text()):
+        assert set(packed.scene_variant[s["test"]]) == {"C"}
+
+
+def test_the_variant_holdout_on_a_corpus_without_variants_is_one_error_line(tmp_path, capsys):
+    from collect.corpus.synthetic import make_synthetic_corpus
+    from model.cli import main as model_main
+
+    corpus = make_synthetic_corpus(tmp_path / "plain", 20, 0, max_len=30)
+    assert model_main(["train", "--corpus", str(corpus), "--splits", "1", "--epochs", "1", "--holdout", "variant:D",
+                       "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no scene variants" in err[0]

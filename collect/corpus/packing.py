@@ -45,7 +45,8 @@ def sample_rows(sample_dirs: Sequence[Path], sm_key: str, with_vi: bool) -> list
             sample_id=f"{manifest['action']}/{manifest['sample_number']}", action=manifest["action"],
             object_name=manifest["object_name"], object_shape=obj.get("category", ""),
             object_color=obj.get("color_word", ""), object_mass=float(obj.get("mass", np.nan)),
-            object_softness=float(obj.get("softness", np.nan))))
+            object_softness=float(obj.get("softness", np.nan)),
+            scene_variant=str((manifest.get("variation") or {}).get("scene_variant", ""))))
     return rows
 
 

@@ -43,7 +43,7 @@ from collect.vision.views import VIEWS, VisionSettings
 from nico_sim.objects import object_names
 from nico_sim.render.eyes import check_image_size
 from nico_sim.render.renderers import RENDERERS
-from nico_sim.variation import VariationError, check_knobs, check_ranges
+from nico_sim.variation import VariationError, check_knobs, check_ranges, check_scene_variants
 
 DEFAULT_TRIALS = 2
 DEFAULT_SEED = 0
@@ -56,7 +56,7 @@ PACKED_SM_KEYS = ("sm", "sm_smooth3", "sm_smooth5", "sm_smooth7", "sm_smooth9")
 # Settings that must agree between runs into one corpus folder.
 SAMPLE_SETTINGS = ("seed", "width", "height", "renderer", "teacher_camera", "png_frames",
                    "features", "vgg_weights", "vgg_size", "vgg_view", "vgg_precision", "packed_sm",
-                   "teacher_data", "vary", "vary_ranges")
+                   "teacher_data", "vary", "vary_ranges", "scene_variants")
 # The settings of the visual features: `collect features` may change them on a recorded corpus.
 VISION_SETTINGS = ("features", "vgg_weights", "vgg_size", "vgg_view", "vgg_precision")
 
@@ -90,6 +90,7 @@ class CorpusPlan:
     packed_sm: str = "sm"
     vary: tuple[str, ...] = ()  # scene knobs varied per sample (nico_sim.variation.KNOBS order)
     vary_ranges: dict | None = field(default=None, hash=False)  # all knobs' ranges when varied, else None
+    scene_variants: tuple[str, ...] = ()  # trial t in variant t-1 modulo their number
     vocabulary: tuple[str, ...] = field(default=(), compare=False)
 
     def jobs(self) -> list[SampleJob]:
@@ -113,6 +114,10 @@ class CorpusPlan:
             doc["vary"] = list(self.vary)
         else:  # an unvaried corpus's settings are what they were before variation existed
             del doc["vary"], doc["vary_ranges"]
+        if self.scene_variants:
+            doc["scene_variants"] = list(self.scene_variants)
+        else:
+            del doc["scene_variants"]
         return doc
 
     def vision(self) -> VisionSettings | None:
@@ -123,7 +128,7 @@ class CorpusPlan:
         """The frozen settings every worker records and writes its samples with."""
         return SampleSettings(corpus_seed=self.seed, width=self.width, height=self.height, renderer=self.renderer,
                               teacher_camera=self.teacher_camera, png_frames=self.png_frames, vision=self.vision(),
-                              vary=self.vary, vary_ranges=self.vary_ranges)
+                              vary=self.vary, vary_ranges=self.vary_ranges, scene_variants=self.scene_variants)
 
 
 def vision_settings(settings: dict) -> VisionSettings | None:
@@ -320,7 +325,8 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
               vgg_view: str = CorpusPlan.vgg_view, vgg_precision: str = CorpusPlan.vgg_precision,
               png_frames: bool = CorpusPlan.png_frames, plots: bool = CorpusPlan.plots,
               packed_sm: str = CorpusPlan.packed_sm, vary: str = "", vary_config: str | None = None,
-              vary_ranges: dict | None = None, vision_change: bool = False) -> CorpusPlan:
+              vary_ranges: dict | None = None, scene_variants: str = "",
+              vision_change: bool = False) -> CorpusPlan:
     """Validate every input (catalog vocabulary included) and build the plan; PlanError on
     the first bad value. The defaults are CorpusPlan's (the CLI shows the same ones; a
     ``workers`` of None means all cores). Nothing is written except a removed probe file in
@@ -356,6 +362,12 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
     knobs, ranges = parse_vary(vary, vary_config)
     if knobs and vary_ranges is not None:  # a corpus's stored ranges (collect features)
         ranges = check_ranges(vary_ranges)
+    try:
+        variants = check_scene_variants([v.strip() for v in (scene_variants or "").split(",") if v.strip()], knobs)
+    except VariationError as exc:
+        raise PlanError(str(exc)) from None
+    if variants and not vision_change:  # each (object, action) is recorded --trials times in every variant
+        trials = int(trials) * len(variants)
     if features:
         check_vgg_weights(vgg_weights)
         vgg_weights = resolve_weights(vgg_weights)
@@ -366,7 +378,7 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
         vgg_weights=vgg_weights if features else "none", vgg_size=int(vgg_size) if features else 0,
         vgg_view=vgg_view if features else "none", vgg_precision=precision if features else "none",
         png_frames=bool(png_frames), plots=bool(plots), packed_sm=packed_sm, vary=knobs, vary_ranges=ranges,
-        vocabulary=tuple(vocab))
+        scene_variants=variants, vocabulary=tuple(vocab))
     check_output_dir(plan.out)
     check_resume(plan, vision_change)
     return plan

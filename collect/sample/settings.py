@@ -46,6 +46,7 @@ class SampleSettings:
     vision: VisionSettings | None = None
     vary: tuple[str, ...] = ()  # the scene knobs varied per sample (nico_sim.variation)
     vary_ranges: dict | None = field(default=None, hash=False)  # their ranges (None: the defaults)
+    scene_variants: tuple[str, ...] = ()  # CALVIN-style fixed scenes, one per trial in turn
 
 
 def variation_seed(job: SampleJob) -> int:
@@ -53,10 +54,21 @@ def variation_seed(job: SampleJob) -> int:
     return int(np.random.SeedSequence([job.seed, 0x76617279]).generate_state(1)[0])  # "vary"
 
 
-def variation(job: SampleJob, settings: SampleSettings):
-    """The sample's drawn scene variation (a nico_sim SceneVariation); None when unvaried."""
-    if not settings.vary:
+def scene_variant(job: SampleJob, settings: SampleSettings) -> str | None:
+    """The scene variant a sample is recorded in: trial t in variant t-1 modulo their number."""
+    if not settings.scene_variants:
         return None
-    from nico_sim.variation import draw_variation  # the workers' import: the driver needs no PyBullet
+    return settings.scene_variants[(job.trial - 1) % len(settings.scene_variants)]
 
-    return draw_variation(settings.vary, variation_seed(job), settings.vary_ranges)
+
+def variation(job: SampleJob, settings: SampleSettings):
+    """The sample's scene variation (a nico_sim SceneVariation: its scene variant's fixed
+    values, then the knobs drawn from its seed); None when the scene is not varied."""
+    if not settings.vary and not settings.scene_variants:
+        return None
+    from nico_sim.variation import SCENE_VARIANTS, SceneVariation, draw_variation
+
+    base = SCENE_VARIANTS[scene_variant(job, settings)] if settings.scene_variants else SceneVariation()
+    if settings.vary:
+        base = base.merged(draw_variation(settings.vary, variation_seed(job), settings.vary_ranges))
+    return base
