@@ -24,11 +24,12 @@ from .kinematics import ARM_JOINTS
 from .motors import EMIL_MOTORS, MOTORS, MX64
 from .objects import spawn
 from .objects.builder import BuiltObject
+from .objects.catalog import object_spec
 from .objects.spawn import SETTLE_STEPS, Placement, draw_placement
 from .rates import FPS, STEPS_PER_FRAME, TIME_STEP
 from .robot import POSITION_GAIN, VELOCITY_GAIN, TendonShafts
 from .touch import TouchSensor
-from .variation import SceneVariation, add_position_noise
+from .variation import SceneVariation, add_position_noise, tinted
 
 WRIST_TORQUE_LIMIT = 1.2  # N m the wrist servos are set to while streaming the arm's goals
 # N m the shoulder and elbow MX-64s are limited to (Dynamixel's torque-limit register, 22 % of
@@ -129,7 +130,8 @@ def run_episode(
     if variation.placement_shift is not None:  # a scene variant's own spot, the human's noise on top
         placement = Placement(placement.dx + variation.placement_shift[0], placement.dy + variation.placement_shift[1],
                               placement.yaw)
-    obj = spawn(world, object_name, placement_seed, settle=False, placement=placement)
+    color = tinted(object_spec(object_name).color, variation.object_tint) if variation.object_tint else None
+    obj = spawn(world, object_name, placement_seed, settle=False, placement=placement, color=color)
     if on_object is not None:
         on_object(obj)
     for _ in range(SETTLE_STEPS):

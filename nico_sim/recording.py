@@ -24,6 +24,7 @@ from .render.cameras import CameraSettings, EyeCameras, TeacherCamera, backdrop_
 from .render.clip import Clip
 from .render.eyes import EYES
 from .render.ground_truth import Box
+from .render.table_textures import apply_table_texture
 from .variation import SceneVariation, add_mic_noise
 from .world import World
 
@@ -71,9 +72,11 @@ def record_sample(object_name: str, action: str, seed: int, settings: RecordingS
             goal = world.robot.head_goal_towards(world.marked_spot)
             world.robot.reset({m: goal[m] + math.radians(d) for m, d in zip(("head_z", "head_y"),
                                                                               variation.head_offset_deg)})
+        if variation.table_texture is not None:  # before any camera or backdrop draws the table
+            apply_table_texture(world.bc, world.table, variation.table_texture)
         backdrop = None
         if settings.table_backdrop and backdrop_allowed(settings.camera):
-            backdrop = stack.enter_context(TableBackdrop(world.bc, world.table))
+            backdrop = stack.enter_context(TableBackdrop(world.bc, world.table, variation.table_texture))
         eyes = EyeCameras(world.bc, world.robot, settings.camera, world.marked_spot, backdrop)
         teacher = TeacherCamera(world.bc, settings.camera, backdrop=backdrop) if settings.teacher else None
         shape = (settings.camera.height, settings.camera.width)

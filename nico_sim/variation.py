@@ -17,6 +17,9 @@ Knobs and their default ranges (``DEFAULT_RANGES``; a corpus may narrow or widen
 - ``camera``: the head's pose: head_z and head_y offsets (degrees, uniform in +-range) from
   the pose that looks at the marked spot, held by the head motors, so the logged head
   positions show them.
+- ``texture``: the table top from a set of procedural textures (``TABLE_TEXTURES``, uniform),
+  and each object's colour another shade of its colour name: hue turned by +-``hue_deg``,
+  saturation and value scaled by 1 +- ``saturation`` / ``value`` (uniform).
 - ``noise``: the read noise an unvaried episode lacks: position jitter of +-1 encoder tick
   (uniform; Dynamixel MX-64: 4096 ticks a turn, 0.088 deg; the SR-SEED56 wrist and finger
   servos taken as 10-bit, 0.35 deg) and microphone background noise (Gaussian, at
@@ -30,12 +33,15 @@ Knobs and their default ranges (``DEFAULT_RANGES``; a corpus may narrow or widen
 """
 from __future__ import annotations
 
+import colorsys
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
-KNOBS = ("placement", "lighting", "camera", "noise")
+from .render.table_textures import TABLE_TEXTURES
+
+KNOBS = ("placement", "lighting", "camera", "noise", "texture")
 
 DEFAULT_RANGES: dict[str, dict[str, object]] = {
     "placement": {"offset_m": 0.05, "yaw_deg": 180.0},
@@ -43,6 +49,7 @@ DEFAULT_RANGES: dict[str, dict[str, object]] = {
                  "ambient": [0.45, 0.75], "kelvin": [2700.0, 6500.0]},
     "camera": {"head_z_deg": 4.0, "head_y_deg": 4.0},
     "noise": {"mic_dbfs": -60.0},
+    "texture": {"hue_deg": 6.0, "saturation": 0.12, "value": 0.12},
 }
 # what a range may be set to (a `--vary-config` outside these is refused)
 LIMITS: dict[str, dict[str, tuple[float, float]]] = {
@@ -51,6 +58,7 @@ LIMITS: dict[str, dict[str, tuple[float, float]]] = {
                  "ambient": (0.0, 1.0), "kelvin": (1500.0, 10000.0)},
     "camera": {"head_z_deg": (0.0, 15.0), "head_y_deg": (0.0, 15.0)},
     "noise": {"mic_dbfs": (-100.0, -20.0)},
+    "texture": {"hue_deg": (0.0, 15.0), "saturation": (0.0, 0.3), "value": (0.0, 0.3)},
 }
 
 MX64_TICK_DEG = 360.0 / 4096
@@ -118,6 +126,8 @@ class SceneVariation:
     noise_seed: int | None = None
     mic_dbfs: float | None = None
     placement_shift: tuple[float, float] | None = None  # dx, dy (m) added to the human placement
+    table_texture: str | None = None  # one of nico_sim.render.table_textures.TABLE_TEXTURES
+    object_tint: tuple[float, float, float] | None = None  # hue shift (deg), saturation and value factors
     scene_variant: str | None = None  # the preset (SCENE_VARIANTS) these values come from
 
     @property
@@ -136,6 +146,10 @@ class SceneVariation:
             out["camera"] = {"head_z_offset_deg": self.head_offset_deg[0], "head_y_offset_deg": self.head_offset_deg[1]}
         if self.noise_seed is not None:
             out["noise"] = {"seed": self.noise_seed, "position_ticks": 1, "mic_dbfs": self.mic_dbfs}
+        if self.table_texture is not None:
+            out["texture"] = {"table": self.table_texture, "object_hue_deg": self.object_tint[0],
+                              "object_saturation_factor": self.object_tint[1],
+                              "object_value_factor": self.object_tint[2]}
         if self.placement_shift is not None:
             out["placement_shift"] = {"dx_m": self.placement_shift[0], "dy_m": self.placement_shift[1]}
         if self.scene_variant is not None:
@@ -172,6 +186,7 @@ def draw_variation(knobs, seed: int, ranges: dict | None = None) -> SceneVariati
     """The values of ``knobs`` for an episode with variation seed ``seed``."""
     knobs = check_knobs(knobs)
     ranges = check_ranges(ranges)
+    # one stream per knob, spawned in a fixed order: a knob added later takes the next child
     streams = dict(zip(KNOBS, np.random.SeedSequence(int(seed)).spawn(len(KNOBS))))
     values: dict = {}
     if "placement" in knobs:
@@ -193,7 +208,20 @@ def draw_variation(knobs, seed: int, ranges: dict | None = None) -> SceneVariati
     if "noise" in knobs:
         values["noise_seed"] = int(streams["noise"].generate_state(1)[0])
         values["mic_dbfs"] = float(ranges["noise"]["mic_dbfs"])
+    if "texture" in knobs:
+        rng, r = np.random.default_rng(streams["texture"]), ranges["texture"]
+        values["table_texture"] = TABLE_TEXTURES[int(rng.integers(len(TABLE_TEXTURES)))]
+        values["object_tint"] = (_uniform(rng, r["hue_deg"]), 1.0 + _uniform(rng, r["saturation"]),
+                                 1.0 + _uniform(rng, r["value"]))
     return SceneVariation(**values)
+
+
+def tinted(rgb: tuple[float, float, float], tint: tuple[float, float, float]) -> tuple[float, float, float]:
+    """An RGB colour (0..1) with its hue turned by tint[0] degrees and its saturation and
+    value scaled by tint[1] and tint[2] (clipped to [0, 1]): the same colour name, another shade."""
+    h, s, v = colorsys.rgb_to_hsv(*rgb)
+    h = (h + tint[0] / 360.0) % 1.0
+    return tuple(round(c, 6) for c in colorsys.hsv_to_rgb(h, min(1.0, s * tint[1]), min(1.0, v * tint[2])))
 
 
 def tick_deg(motor_is_mx64: np.ndarray) -> np.ndarray:

@@ -9,19 +9,22 @@ from nico_sim import urdf_builder as ub
 from nico_sim.kinematics import ARM_JOINTS
 from nico_sim.render import cameras as cam
 from nico_sim.render.backdrop import TableBackdrop
+from nico_sim.render.table_textures import apply_table_texture
 from nico_sim.world import World
 
 SETTINGS = cam.CameraSettings(width=96, height=72)
 
 
-def _frames(with_backdrop: bool, counts: dict | None = None) -> list[np.ndarray]:
+def _frames(with_backdrop: bool, counts: dict | None = None, texture: str | None = None) -> list[np.ndarray]:
     """Both eyes and the teacher (colour and segmentation) at three arm poses, with a box
     on the marked spot, a box sunk halfway into the table top and, at the last pose, a sheet
     whose top lies 0.2 um under the table top (its pixels are near ties: those frames are drawn again)."""
     with World(seed=0) as w:
+        if texture is not None:
+            apply_table_texture(w.bc, w.table, texture)
         box_on_spot(w)
         add_box(w.bc, w.marked_spot + np.array([-0.08, 0.09, 0.0]), mass=0.0)  # half of it under the top
-        bd = TableBackdrop(w.bc, w.table) if with_backdrop else None
+        bd = TableBackdrop(w.bc, w.table, texture) if with_backdrop else None
         eyes = cam.EyeCameras(w.bc, w.robot, SETTINGS, w.marked_spot, bd)
         teacher = cam.TeacherCamera(w.bc, SETTINGS, backdrop=bd)
         home = w.robot.joint_angles(ARM_JOINTS)
@@ -56,6 +59,13 @@ def test_frames_with_the_table_laid_under_equal_frames_that_draw_it():
     # the sheet lies a hair under the top: TinyRenderer keeps the table there, and so must the
     # backdrop, though the depths it returns are equal (a composite by depth alone shows the sheet)
     assert 4 not in set(np.unique(drawn[17]).tolist())
+
+
+def test_a_textured_table_laid_under_equals_drawing_it():
+    drawn, laid = _frames(False, texture="checker"), _frames(True, {}, texture="checker")
+    assert not np.array_equal(drawn[0], _frames(False)[0])  # the texture shows
+    for i, (a, b) in enumerate(zip(drawn, laid)):
+        assert np.array_equal(a, b), f"image {i} differs in {int((a != b).sum())} values"
 
 
 def test_the_scene_table_is_hidden_while_the_backdrop_is_open_and_shown_after():

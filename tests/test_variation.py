@@ -23,6 +23,7 @@ from nico_sim.variation import (
     check_ranges,
     draw_variation,
     kelvin_rgb,
+    tinted,
 )
 
 OBJECT, ACTION, SEED = "big_yellow die", "push", 20
@@ -258,3 +259,29 @@ def test_the_variant_holdout_on_a_corpus_without_variants_is_one_error_line(tmp_
                        "--out", str(tmp_path / "run"), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no scene variants" in err[0]
+
+
+def test_texture_changes_the_table_and_the_objects_shade_not_motors_or_audio(base):
+    from nico_sim.objects.catalog import object_spec
+
+    v = draw_variation(["texture"], 11)
+    rec = _varied("texture")
+    assert not np.array_equal(rec.right, base.right)
+    assert np.array_equal(rec.episode.position_deg, base.episode.position_deg)
+    assert np.array_equal(rec.audio, base.audio)
+    assert rec.variation["texture"]["table"] == v.table_texture
+    # the shade stays within its colour name: hue within the range, the colour's order of channels kept
+    import colorsys
+    base_rgb = object_spec(OBJECT).color
+    shade = tinted(base_rgb, v.object_tint)
+    dh = (colorsys.rgb_to_hsv(*shade)[0] - colorsys.rgb_to_hsv(*base_rgb)[0] + 0.5) % 1.0 - 0.5
+    assert abs(dh * 360.0) <= 6.0 + 1e-6 and shade != tuple(base_rgb)
+
+
+def test_each_table_texture_is_its_own_image():
+    from nico_sim.render.table_textures import TABLE_TEXTURES, table_texture_image
+
+    images = [table_texture_image(t) for t in TABLE_TEXTURES]
+    assert all(img.shape == (256, 256, 3) and img.dtype == np.uint8 for img in images)
+    assert len({img.tobytes() for img in images}) == len(TABLE_TEXTURES)
+    assert np.array_equal(images[0], table_texture_image(TABLE_TEXTURES[0]))  # deterministic

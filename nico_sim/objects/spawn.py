@@ -9,7 +9,7 @@ top (its lowest point 0.5 mm above it) and left to settle.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -39,10 +39,13 @@ def draw_placement(seed: int) -> Placement:
     return Placement(float(dx), float(dy), yaw)
 
 
-def spawn(world, name: str, seed: int, settle: bool = True, placement: Placement | None = None) -> BuiltObject:
+def spawn(world, name: str, seed: int, settle: bool = True, placement: Placement | None = None,
+          color: tuple[float, float, float] | None = None) -> BuiltObject:
     """Build ``name`` on the world's marked spot with the seeded placement (or ``placement``,
-    a varied one) and let it settle."""
+    a varied one; ``color``: another shade of its colour) and let it settle."""
     spec = object_spec(name)
+    if color is not None:
+        spec = replace(spec, color=tuple(color))
     pl = placement if placement is not None else draw_placement(seed)
     spot = world.marked_spot
     # the human puts the part the robot grasps on the mark: long objects lie further out

@@ -92,9 +92,14 @@ def texture_dir() -> Path:
 
 def texture_file(spec: ObjectSpec) -> Path:
     """PNG file of the object's texture (cached by content; safe with parallel workers)."""
-    img = texture_image(spec)
+    return cached_png(texture_image(spec), spec.texture)
+
+
+def cached_png(img: np.ndarray, stem: str) -> Path:
+    """An RGB image as a PNG file PyBullet can load, cached by content in ``texture_dir``
+    (written atomically: safe with parallel workers)."""
     digest = hashlib.sha256(img.tobytes()).hexdigest()[:16]
-    path = texture_dir() / f"{spec.texture}-{digest}.png"
+    path = texture_dir() / f"{stem}-{digest}.png"
     if not path.exists():
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
         cv2.imwrite(str(tmp), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))

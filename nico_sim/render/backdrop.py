@@ -55,12 +55,16 @@ class TableBackdrop:
     context manager.
     """
 
-    def __init__(self, bc, table: int):
+    def __init__(self, bc, table: int, texture: str | None = None):
         self.bc = bc
         self.table = int(table)
         with c_output_silenced():
             self._own = BulletClient(connection_mode=p.DIRECT)
         self._own_table = self._own.loadURDF(str(ub.TABLE_URDF), useFixedBase=True)
+        if texture is not None:  # the scene's table wears it too (the `texture` knob)
+            from .table_textures import apply_table_texture
+
+            apply_table_texture(self._own, self._own_table, texture)
         pos, orn = bc.getBasePositionAndOrientation(self.table)
         self._own.resetBasePositionAndOrientation(self._own_table, pos, orn)
         self._colours = self._shape_colours(bc, self.table)
