@@ -143,12 +143,15 @@ TINY_VARIED = ["--objects", OBJECT, "--actions", ACTION, "--trials", "1", "--res
                "--vgg-weights", "random", "--vgg-size", "32", "--workers", "1", "--quiet"]
 
 
-def test_a_varied_corpus_records_its_values_and_verifies(tmp_path):
+def test_a_varied_corpus_records_its_values_and_verifies(tmp_path, capsys):
     from collect.cli import main
 
     out = tmp_path / "corpus"
     assert main(["run", "--out", str(out), *TINY_VARIED, "--vary", "lighting,placement"]) == 0
     assert verify_corpus(out)[0] == []
+    capsys.readouterr()
+    assert main(["info", str(out)]) == 0
+    assert "scene variation per sample: placement (offset_m 0.05" in capsys.readouterr().out
     manifest = json.loads((out / ACTION / str(SEED) / layout.MANIFEST_FILE).read_text())
     drawn = manifest["variation"]
     assert set(drawn) == {"placement", "lighting"}
@@ -180,7 +183,7 @@ def test_bad_variation_input_is_one_error_line_and_writes_nothing(tmp_path, cli_
 # scene variants (CALVIN-style) and the variant hold-out
 # ---------------------------------------------------------------------------------------
 
-def test_scene_variants_record_one_trial_each_and_pack_their_names(tmp_path):
+def test_scene_variants_record_one_trial_each_and_pack_their_names(tmp_path, capsys):
     from collect.cli import main
     from collect.packed import load_packed
 
@@ -197,6 +200,9 @@ def test_scene_variants_record_one_trial_each_and_pack_their_names(tmp_path):
     packed = load_packed(out)
     trial_of = {f"{m['action']}/{m['sample_number']}": m["trial"] for m in manifests.values()}
     assert [{1: "A", 2: "B"}[trial_of[s]] for s in packed.sample_id] == packed.scene_variant.tolist()
+    capsys.readouterr()
+    assert main(["info", str(out)]) == 0
+    assert "scene variants: A, B" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("extra, part", [

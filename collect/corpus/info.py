@@ -84,6 +84,9 @@ def format_info(info: dict) -> str:
                      f"{s.get('teacher_camera')}, features {s.get('features')} (VGG {s.get('vgg_view', 'full')} view, "
                      f"{s.get('vgg_size')} px, {s.get('vgg_precision', 'fp32')}, weights {s.get('vgg_weights')}), packed sensorimotor stream "
                      f"{s.get('packed_sm')!r}, png frames {s.get('png_frames')}")
+        if s.get("scene_variants"):
+            lines.append(f"scene variants: {', '.join(s['scene_variants'])} (trial t in the t-th variant in turn; "
+                         "nico_sim.variation.SCENE_VARIANTS)")
         if s.get("vary"):
             lines.append("scene variation per sample: " + ", ".join(
                 f"{k} ({', '.join(f'{n} {v}' for n, v in s['vary_ranges'][k].items())})" for k in s["vary"]))
