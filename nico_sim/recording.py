@@ -58,22 +58,32 @@ class Recording:
     variation: dict = field(default_factory=dict)  # the varied knobs' values (SceneVariation.as_record)
 
 
+def varied_camera(camera: CameraSettings, variation: SceneVariation) -> CameraSettings:
+    """The camera settings with the variation's lamp (unchanged when it varies none)."""
+    return camera if variation.light is None else replace(camera, light=variation.light)
+
+
+def vary_scene(world: World, variation: SceneVariation) -> None:
+    """Put the variation's head pose (held by the head motors: the logged positions show it)
+    and table texture into a fresh world, before any camera or backdrop draws it."""
+    if variation.head_offset_deg is not None:
+        goal = world.robot.head_goal_towards(world.marked_spot)
+        world.robot.reset({m: goal[m] + math.radians(d) for m, d in zip(("head_z", "head_y"),
+                                                                          variation.head_offset_deg)})
+    if variation.table_texture is not None:
+        apply_table_texture(world.bc, world.table, variation.table_texture)
+
+
 def record_sample(object_name: str, action: str, seed: int, settings: RecordingSettings | None = None,
                   variation: SceneVariation | None = None) -> Recording:
     """Record ``action`` on ``object_name`` with the given trial seed, in the scene as
     ``variation`` (``nico_sim.variation``) varies it; None: the unvaried scene."""
     settings = settings or RecordingSettings()
     variation = variation or SceneVariation()
-    if variation.light is not None:
-        settings = replace(settings, camera=replace(settings.camera, light=variation.light))
+    settings = replace(settings, camera=varied_camera(settings.camera, variation))
     t_start = time.perf_counter()
     with World(seed=0, renderer=settings.camera.renderer) as world, ExitStack() as stack:
-        if variation.head_offset_deg is not None:  # held by the head motors: the logged positions show it
-            goal = world.robot.head_goal_towards(world.marked_spot)
-            world.robot.reset({m: goal[m] + math.radians(d) for m, d in zip(("head_z", "head_y"),
-                                                                              variation.head_offset_deg)})
-        if variation.table_texture is not None:  # before any camera or backdrop draws the table
-            apply_table_texture(world.bc, world.table, variation.table_texture)
+        vary_scene(world, variation)
         backdrop = None
         if settings.table_backdrop and backdrop_allowed(settings.camera):
             backdrop = stack.enter_context(TableBackdrop(world.bc, world.table, variation.table_texture))

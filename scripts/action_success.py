@@ -1,9 +1,11 @@
 """Success table of the four actions on all 30 objects over several seeds (parallel).
 
-    .venv/bin/python scripts/action_success.py [--seeds 1,2,3] [--workers 2] [--objects all]
+    .venv/bin/python scripts/action_success.py [--seeds 1,2,3] [--workers 2] [--objects all] [--vary KNOB,...]
 
 Prints one line per failing episode with the reason, then a table: objects x actions,
-successes out of seeds, and the overall rate.
+successes out of seeds, and the overall rate. ``--vary``: each episode in a scene varied as
+``collect run --vary`` varies it (values drawn from the episode's seed), e.g. ``--vary
+placement`` for the success rate over the full placement range.
 """
 from __future__ import annotations
 
@@ -14,11 +16,16 @@ import time
 
 def _one(job):
     from nico_sim.episode import run_episode
+    from nico_sim.recording import vary_scene
+    from nico_sim.variation import draw_variation
     from nico_sim.world import World
 
-    name, action, seed = job
+    name, action, seed, knobs = job
+    variation = draw_variation(knobs, seed) if knobs else None
     with World(seed=0) as w:
-        rec = run_episode(w, name, action, seed)
+        if variation is not None:
+            vary_scene(w, variation)
+        rec = run_episode(w, name, action, seed, variation=variation)
     o = rec.outcome
     return name, action, seed, o.success, o.reason, rec.n_frames, float(rec.current[:, :8].max())
 
@@ -31,10 +38,12 @@ def main() -> int:
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--objects", default="all")
+    ap.add_argument("--vary", default="", help="scene knobs to vary per episode (nico_sim.variation.KNOBS)")
     args = ap.parse_args()
+    knobs = tuple(k for k in args.vary.split(",") if k)
     seeds = [int(s) for s in args.seeds.split(",")]
     names = object_names() if args.objects == "all" else tuple(args.objects.split(","))
-    jobs = [(n, a, s) for n in names for a in ACTIONS for s in seeds]
+    jobs = [(n, a, s, knobs) for n in names for a in ACTIONS for s in seeds]
     t0 = time.perf_counter()
     with mp.get_context("spawn").Pool(args.workers) as pool:
         results = pool.map(_one, jobs, chunksize=1)
