@@ -158,6 +158,9 @@ def test_a_varied_corpus_records_its_values_and_verifies(tmp_path, capsys):
     assert manifest["placement"]["yaw"] == pytest.approx(math.radians(drawn["placement"]["yaw_deg"]))
     settings = json.loads(layout.state_path(out, layout.SETTINGS_FILE).read_text())
     assert settings["vary"] == ["placement", "lighting"] and settings["vary_ranges"]["placement"]["offset_m"] == 0.05
+    assert sorted(settings["vary_ranges"]) == ["lighting", "placement"]  # only the varied knobs'
+    # the visual features redone with other settings keep the variation settings
+    assert main(["features", str(out), "--vgg-weights", "random", "--vgg-size", "40", "--quiet"]) == 0
     with sqlite3.connect(out / layout.DB_FILE) as conn:
         (column,) = conn.execute("SELECT variation FROM sample").fetchone()
     assert json.loads(column) == drawn
@@ -169,6 +172,7 @@ def test_a_varied_corpus_records_its_values_and_verifies(tmp_path, capsys):
     (["--vary", "colour"], "unknown --vary knob 'colour'"),
     (["--vary-config", "CONFIG"], "without --vary"),
     (["--vary", "placement", "--vary-config", "CONFIG"], "placement.offset_m = 0.5"),
+    (["--vary", "lighting", "--vary-config", "CONFIG"], "ranges for placement, which --vary does not name"),
 ])
 def test_bad_variation_input_is_one_error_line_and_writes_nothing(tmp_path, cli_error, extra, part):
     config = tmp_path / "ranges.toml"

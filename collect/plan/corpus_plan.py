@@ -89,7 +89,7 @@ class CorpusPlan:
     plots: bool = False
     packed_sm: str = "sm"
     vary: tuple[str, ...] = ()  # scene knobs varied per sample (nico_sim.variation.KNOBS order)
-    vary_ranges: dict | None = field(default=None, hash=False)  # all knobs' ranges when varied, else None
+    vary_ranges: dict | None = field(default=None, hash=False)  # the varied knobs' ranges, else None
     scene_variants: tuple[str, ...] = ()  # trial t in variant t-1 modulo their number
     vocabulary: tuple[str, ...] = field(default=(), compare=False)
 
@@ -296,8 +296,9 @@ DEFAULT_RESOLUTION_TEXT = f"{DEFAULT_RESOLUTION[0]}x{DEFAULT_RESOLUTION[1]}"
 
 def parse_vary(vary: str | None, config: str | None) -> tuple[tuple[str, ...], dict | None]:
     """``--vary KNOB[,KNOB...]`` and ``--vary-config FILE.toml`` (tables named by knob, keys
-    its ranges): the knobs in canonical order and every knob's ranges (None when nothing
-    varies); PlanError naming an unknown knob, a bad file or a range out of its limits."""
+    its ranges): the knobs in canonical order and their ranges (None when nothing varies);
+    PlanError naming an unknown knob, a bad file, a range out of its limits or one for a
+    knob not varied."""
     names = [k.strip() for k in (vary or "").split(",") if k.strip()]
     given = None
     if config is not None:
@@ -311,10 +312,14 @@ def parse_vary(vary: str | None, config: str | None) -> tuple[tuple[str, ...], d
             raise PlanError(f"--vary-config {config} without --vary: name the knobs to vary")
     try:
         knobs = check_knobs(names)
+        extra = sorted(set(given or {}) - set(knobs))
+        if extra:
+            raise PlanError(f"--vary-config {config}: ranges for {', '.join(extra)}, which --vary does not name")
         ranges = check_ranges(given) if knobs else None
     except VariationError as exc:
         raise PlanError(str(exc)) from None
-    return knobs, ranges
+    # the varied knobs' ranges only: a knob added to the code later leaves the settings as they were
+    return knobs, ({k: v for k, v in ranges.items() if k in knobs} if knobs else None)
 
 
 def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trials: int = CorpusPlan.trials,
@@ -361,7 +366,7 @@ def make_plan(out: str | Path, objects: str = "all", actions: str = "all", trial
         raise PlanError(f"--packed-sm {packed_sm!r}: allowed are {', '.join(PACKED_SM_KEYS)}")
     knobs, ranges = parse_vary(vary, vary_config)
     if knobs and vary_ranges is not None:  # a corpus's stored ranges (collect features)
-        ranges = check_ranges(vary_ranges)
+        ranges = {k: v for k, v in check_ranges(vary_ranges).items() if k in knobs}
     try:
         variants = check_scene_variants([v.strip() for v in (scene_variants or "").split(",") if v.strip()], knobs)
     except VariationError as exc:
