@@ -1,9 +1,17 @@
 """Shared fixtures: a headless world per test (one PyBullet client per process at a time)."""
 from __future__ import annotations
 
+import signal
+
 import pytest
 
 from nico_sim.world import World
+
+# A test run started in the background of a non-interactive shell (`make test &`, nohup) has
+# SIGINT ignored, and the commands its tests start would inherit that and never see the
+# Ctrl-C the interrupt tests send: give them Python's default, as a terminal's job has it.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture
