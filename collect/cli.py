@@ -20,6 +20,7 @@ import os
 import sys
 import warnings
 from pathlib import Path
+from typing import Callable
 
 from collect.corpus.info import corpus_info, format_info
 from collect.corpus.verify import verify_corpus
@@ -124,22 +125,31 @@ def _execute(plan, args: argparse.Namespace) -> int:
               + (f"Ray tasks on {address}" if address else f"{plan.workers} workers")
               + (" (Ray)" if engine == "ray" and not address else ""), file=sys.stderr)
 
-    try:
-        summary = run_corpus(plan, quiet=args.quiet, engine=engine, ray_address=address, on_locked=header)
-    except (PlanError, RayUnavailable) as exc:
-        return _error(str(exc))
-    except KeyboardInterrupt:
-        print("interrupted: run the same command again to finish the corpus", file=sys.stderr)
-        return 130
-    except OSError as exc:
-        if exc.errno not in NO_SPACE:
-            raise
-        print(f"error: {exc.filename or plan.out}: {exc.strerror}: free some space and run the same command "
-              "again (the complete samples are kept; nothing half-written is)", file=sys.stderr)
-        return 1
+    summary, code = _to_the_end(lambda: run_corpus(plan, quiet=args.quiet, engine=engine, ray_address=address,
+                                                   on_locked=header), "corpus", plan.out)
+    if code is not None:
+        return code
     for line in summary.lines():
         print(line)
     return 1 if summary.failures else 0
+
+
+def _to_the_end(work: Callable[[], object], what: str, out: Path) -> tuple[object, int | None]:
+    """``work()``'s result and None, or None and the exit code after the one line that says
+    why it stopped: bad input 2, interrupted 130, a full disk or quota 1."""
+    try:
+        return work(), None
+    except (PlanError, RayUnavailable) as exc:
+        return None, _error(str(exc))
+    except KeyboardInterrupt:
+        print(f"interrupted: run the same command again to finish the {what}", file=sys.stderr)
+        return None, 130
+    except OSError as exc:
+        if exc.errno not in NO_SPACE:
+            raise
+        print(f"error: {exc.filename or out}: {exc.strerror}: free some space and run the same command "
+              "again (the complete samples are kept; nothing half-written is)", file=sys.stderr)
+        return None, 1
 
 
 def _verify(args: argparse.Namespace) -> int:
@@ -236,19 +246,9 @@ def _import_emil(args: argparse.Namespace) -> int:
         print("warning: ImageNet VGG16 weights are not cached; visual features use random VGG16 weights "
               f"(seed 0); put torchvision's file at {imagenet_cache_path()} or use --vgg-weights imagenet",
               file=sys.stderr)
-    try:
-        summary = import_emil(plan, quiet=args.quiet)
-    except PlanError as exc:
-        return _error(str(exc))
-    except KeyboardInterrupt:
-        print("interrupted: run the same command again to finish the import", file=sys.stderr)
-        return 130
-    except OSError as exc:
-        if exc.errno not in NO_SPACE:
-            raise
-        print(f"error: {exc.filename or plan.out}: {exc.strerror}: free some space and run the same command "
-              "again (the complete samples are kept; nothing half-written is)", file=sys.stderr)
-        return 1
+    summary, code = _to_the_end(lambda: import_emil(plan, quiet=args.quiet), "import", plan.out)
+    if code is not None:
+        return code
     for line in summary.lines():
         print(line)
     return 1 if summary.skipped or not summary.corpus_samples else 0
