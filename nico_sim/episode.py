@@ -105,6 +105,20 @@ def object_frame(world, obj: BuiltObject) -> ObjectFrame:
     return ObjectFrame(lo, hi, float(world.marked_spot[2]))
 
 
+def varied_placement(variation: SceneVariation, placement_seed: int) -> Placement:
+    """Where the object is put down: the varied placement, else the human's seeded one, plus
+    a scene variant's shift of the spot."""
+    pl = Placement(*variation.placement) if variation.placement is not None else draw_placement(placement_seed)
+    if variation.placement_shift is not None:  # a scene variant's own spot, the human's noise on top
+        pl = Placement(pl.dx + variation.placement_shift[0], pl.dy + variation.placement_shift[1], pl.yaw)
+    return pl
+
+
+def varied_color(object_name: str, variation: SceneVariation) -> tuple[float, float, float] | None:
+    """The object's shade under the `texture` knob; None: its own colour."""
+    return tinted(object_spec(object_name).color, variation.object_tint) if variation.object_tint else None
+
+
 def run_episode(
     world,
     object_name: str,
@@ -126,12 +140,9 @@ def run_episode(
     placement_seed, plan_seed, current_seed, touch_seed = _seeds(seed)
     robot, bc = world.robot, world.bc
     variation = variation or SceneVariation()
-    placement = Placement(*variation.placement) if variation.placement is not None else draw_placement(placement_seed)
-    if variation.placement_shift is not None:  # a scene variant's own spot, the human's noise on top
-        placement = Placement(placement.dx + variation.placement_shift[0], placement.dy + variation.placement_shift[1],
-                              placement.yaw)
-    color = tinted(object_spec(object_name).color, variation.object_tint) if variation.object_tint else None
-    obj = spawn(world, object_name, placement_seed, settle=False, placement=placement, color=color)
+    placement = varied_placement(variation, placement_seed)
+    obj = spawn(world, object_name, placement_seed, settle=False, placement=placement,
+                color=varied_color(object_name, variation))
     if on_object is not None:
         on_object(obj)
     for _ in range(SETTLE_STEPS):

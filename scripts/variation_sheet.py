@@ -15,9 +15,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from nico_sim.episode import tinted
-from nico_sim.objects.catalog import object_spec
-from nico_sim.objects.spawn import SETTLE_STEPS, Placement, draw_placement, spawn
+from nico_sim.episode import varied_color, varied_placement
+from nico_sim.objects.spawn import SETTLE_STEPS, spawn
 from nico_sim.recording import varied_camera, vary_scene
 from nico_sim.render.cameras import CameraSettings, EyeCameras
 from nico_sim.variation import SCENE_VARIANTS, draw_variation
@@ -31,11 +30,8 @@ def first_view(object_name: str, variation, seed: int = 0) -> np.ndarray:
     camera = varied_camera(CameraSettings(), variation)
     with World(seed=0) as world:
         vary_scene(world, variation)
-        pl = Placement(*variation.placement) if variation.placement is not None else draw_placement(seed)
-        if variation.placement_shift is not None:
-            pl = Placement(pl.dx + variation.placement_shift[0], pl.dy + variation.placement_shift[1], pl.yaw)
-        color = tinted(object_spec(object_name).color, variation.object_tint) if variation.object_tint else None
-        spawn(world, object_name, seed, settle=False, placement=pl, color=color)
+        spawn(world, object_name, seed, settle=False, placement=varied_placement(variation, seed),
+              color=varied_color(object_name, variation))
         world.step(SETTLE_STEPS)
         eyes = EyeCameras(world.bc, world.robot, camera, world.marked_spot)
         return eyes.render("right").rgb.copy()
