@@ -1,4 +1,4 @@
-"""Command line of the trainer: ``python -m model {train,table1,table2,generalisation,probe,evaluate,figures,synth}``.
+"""Command line of the trainer: ``python -m model {train,table1,table2,generalisation,probe,evaluate,diagnose,figures,synth}``.
 
 Bad input (missing corpus, unknown modality, a corpus lacking a modality, a malformed GloVe
 file, ...) prints one line on stderr and exits with code 2.
@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 from pathlib import Path
 
@@ -29,7 +30,8 @@ TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConf
                   "seed": TrainConfig.seed, "checkpoint_every": TrainConfig.checkpoint_every,
                   "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start,
                   "precision": "auto", "impl": ModelConfig.impl, "holdout": TrainConfig.holdout,
-                  "restarts": TrainConfig.restarts}
+                  "restarts": TrainConfig.restarts, "input_noise": TrainConfig.input_noise,
+                  "context_noise": TrainConfig.context_noise}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -72,6 +74,12 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    help="train the protocol this many times from other seeds (draw d: seeds "
                    "seed + d * splits ...), in OUT/draw_DD/; results over the draws and over the "
                    "pooled splits, >= 1 (default %(default)s)")
+    p.add_argument("--input-noise", type=float, default=None, metavar="SIGMA",
+                   help="training-time Gaussian jitter of the standardised inputs, in standard "
+                   f"deviations (default {TRAIN_DEFAULTS['input_noise']}: off)")
+    p.add_argument("--context-noise", type=float, default=None, metavar="SIGMA",
+                   help="training-time Gaussian jitter of the cell assembly (the decoder's initial "
+                   f"Csc state) (default {TRAIN_DEFAULTS['context_noise']}: off)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=int, default=None,
                    help="torch CPU threads (default: torch's choice; use 1 on a busy machine)")
@@ -154,6 +162,14 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--out", default=None, help="the evaluation's JSON file "
                           "(default RUNDIR/evaluation-<corpus name>.json)")
 
+    diagnose = sub.add_parser("diagnose", help="where a finished run loses its test rows' action, colour, "
+                              "noun and object: probes of inputs, encoders, cell assembly against its words")
+    diagnose.add_argument("run_dir", help="a finished run directory of `model train`")
+    diagnose.add_argument("--corpus", default=None, help="the run's corpus, if it moved (default: the "
+                          "one in its config.json)")
+    diagnose.add_argument("--out", default=None, help="the markdown table (default RUNDIR/diagnosis.md; "
+                          "the figures per split beside it as diagnosis.json)")
+
     figures = sub.add_parser("figures", help="figures of a finished run")
     figures.add_argument("run_dir")
     figures.add_argument("--split", type=int, default=0, help="split to draw, >= 0 (default %(default)s)")
@@ -219,7 +235,9 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
                          patience=_value(args, "patience", stored),
                          checkpoint_every=_value(args, "checkpoint_every", stored),
                          holdout=_value(args, "holdout", stored),
-                         restarts=_value(args, "restarts", stored), model=model)
+                         restarts=_value(args, "restarts", stored),
+                         input_noise=_value(args, "input_noise", stored),
+                         context_noise=_value(args, "context_noise", stored), model=model)
     if representation == "word" and config.glove is None:
         raise ModelError("the word representation needs --glove PATH, a GloVe-format text file "
                          "(one word and its vector per line); GloVe itself is not shipped here")
@@ -238,7 +256,9 @@ def _table_config(args: argparse.Namespace) -> TrainConfig:
                        glove=None if glove is None else str(Path(glove).resolve()),
                        splits=_value(args, "splits", None), seed=_value(args, "seed", None),
                        epochs=_value(args, "epochs", None), patience=_value(args, "patience", None),
-                       holdout=_value(args, "holdout", None), restarts=_value(args, "restarts", None))
+                       holdout=_value(args, "holdout", None), restarts=_value(args, "restarts", None),
+                       input_noise=_value(args, "input_noise", None),
+                       context_noise=_value(args, "context_noise", None))
 
 
 def _check_corpus(config: TrainConfig, modalities: tuple[str, ...], teacher: bool) -> None:
@@ -285,6 +305,8 @@ def run(args: argparse.Namespace) -> int:
         print(format_evaluation(result))
         print(f"written: {result['path']}")
         return 0
+    if args.command == "diagnose":
+        return _diagnose(args)
     if args.command == "figures":
         from model.figures import make_figures
 
@@ -395,6 +417,20 @@ def _probe(args: argparse.Namespace) -> int:
     atomic_write_text(out / "probe.csv", probe_csv(results))
     print(text, end="")
     print(f"written: {out / 'probe.md'} and {out / 'probe.csv'}")
+    return 0
+
+
+def _diagnose(args: argparse.Namespace) -> int:
+    from model.checkpoint import atomic_write_text
+    from model.diagnose import diagnose_markdown, diagnose_run
+
+    result = diagnose_run(args.run_dir, args.corpus)
+    out = Path(args.out) if args.out else Path(args.run_dir) / "diagnosis.md"
+    text = diagnose_markdown(result)
+    atomic_write_text(out, text)
+    atomic_write_text(out.with_suffix(".json"), json.dumps(result, indent=2) + "\n")
+    print(text, end="")
+    print(f"written: {out} and {out.with_suffix('.json')}")
     return 0
 
 

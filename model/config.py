@@ -19,6 +19,7 @@ from model.ctrnn import VARIANTS
 from model.errors import ModelError
 from model.fused import IMPLEMENTATIONS, PRECISIONS
 from model.input_norm import INPUT_NORMS
+from model.noise import check_sigma
 from model.splits import check_holdout
 
 REPRESENTATIONS: tuple[str, ...] = ("phonetic", "word")
@@ -142,6 +143,8 @@ class TrainConfig:
     tau_every: int = 1
     holdout: str = "sample"  # model.splits.HOLDOUTS: what the test parts hold out
     restarts: int = 2  # re-initialisations of a split that stalls (model.protocol.stall_line)
+    input_noise: float = 0.0  # training-time jitter of the standardised inputs (model.noise)
+    context_noise: float = 0.0  # training-time jitter of the cell assembly (model.noise)
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
@@ -156,6 +159,8 @@ class TrainConfig:
         check_holdout(self.holdout)
         if self.restarts < 0:
             raise ModelError(f"--restarts must be at least 0, got {self.restarts}")
+        for name in ("input_noise", "context_noise"):
+            object.__setattr__(self, name, check_sigma(name.replace("_", "-"), getattr(self, name)))
         if self.learning_rate <= 0:
             raise ModelError(f"learning rate must be positive, got {self.learning_rate}")
         if len(self.fractions) != 3 or min(self.fractions) <= 0 or abs(sum(self.fractions) - 1) > 1e-9:

@@ -36,6 +36,7 @@ from model import native
 from model.config import ModelConfig
 from model.ctrnn import CTRNNStack
 from model.fused import native_available, recurrence
+from model.noise import NoiseDraw
 
 
 @dataclass
@@ -155,14 +156,18 @@ class GroundingModel(nn.Module):
         return X.reshape(T, E * len(self.encoders), B, self.io_width)
 
     def encode(self, streams: dict[str, torch.Tensor], lengths: torch.Tensor,
-               all_states: bool = False) -> torch.Tensor:
+               all_states: bool = False, noise: NoiseDraw | None = None) -> torch.Tensor:
         """Encoder contexts [E, M, B, csc] (or, with ``all_states``, z [E, M, B, T, H_pad]).
 
-        ``streams[m]`` is [E, B, T, dim_m] (zero padded), ``lengths`` [E, B] in 1..T.
+        ``streams[m]`` is [E, B, T, dim_m] (zero padded), ``lengths`` [E, B] in 1..T;
+        ``noise``: training-time jitter of the standardised inputs (``model.noise``).
         """
         E, M, H = self.n_members, len(self.encoders), self.padded_units
         X = self.encoder_inputs(streams)
         T, B = X.shape[0], X.shape[2]
+        jitter = noise.inputs((T, M, B, self.io_width)) if noise is not None else None
+        if jitter is not None:  # padding units have zero gain: their jitter cannot reach a state
+            X = X + jitter.permute(1, 0, 2, 3, 4).reshape(T, E * M, B, self.io_width)
         A, C, Bias, V = self._padded_coefficients()
         A, C, V = A.reshape(E * M, H), C.reshape(E * M, H), V.reshape(E * M, H, H)
         cb = C * Bias.reshape(E * M, H)
@@ -214,9 +219,12 @@ class GroundingModel(nn.Module):
         return Z if all_states else Z[:, :, lead:, :self.config.output_dim]
 
     def forward(self, streams: dict[str, torch.Tensor], lengths: torch.Tensor,
-                steps: int | None = None) -> GroundingOutput:
-        csc_in = self.encode(streams, lengths)
+                steps: int | None = None, noise: NoiseDraw | None = None) -> GroundingOutput:
+        csc_in = self.encode(streams, lengths, noise=noise)
         csc_out = self.assemble(csc_in)
+        jitter = noise.context(tuple(csc_out.shape[1:])) if noise is not None else None
+        if jitter is not None:
+            csc_out = csc_out + jitter
         io = self.decode(csc_out, self.config.output_steps if steps is None else steps)
         return GroundingOutput(io=io, csc_in=csc_in, csc_out=csc_out)
 

@@ -205,7 +205,8 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
         [s.train for s in splits]))
     trainer = EnsembleTrainer(model, coding, corpus, model_config.loss, config.learning_rate,
                               config.rms_rho, config.rms_eps, config.batch_size,
-                              eval_batch=config.batch_size)
+                              eval_batch=config.batch_size, input_noise=config.input_noise,
+                              context_noise=config.context_noise)
     best = {k: v.detach().clone() for k, v in model.state_dict().items()}
     state = _State.fresh(len(seeds))
     start = 0

@@ -14,6 +14,7 @@ from torch.func import functional_call
 from model.data import Batch, TensorCorpus, epoch_batches, pad_rows
 from model.grounding import GroundingModel, GroundingOutput
 from model.metrics import evaluate
+from model.noise import NoiseDraw, noise_draw
 from model.optim import EnsembleRMSprop
 from model.targets import OutputCoding
 
@@ -23,8 +24,10 @@ class EnsembleTrainer:
 
     def __init__(self, model: GroundingModel, coding: OutputCoding, corpus: TensorCorpus,
                  loss: str, learning_rate: float = 0.01, rho: float = 0.9, eps: float = 1e-7,
-                 batch_size: int = 30, eval_batch: int = 60):
+                 batch_size: int = 30, eval_batch: int = 60, input_noise: float = 0.0,
+                 context_noise: float = 0.0):
         self.model, self.coding, self.corpus = model, coding, corpus
+        self.input_noise, self.context_noise = float(input_noise), float(context_noise)
         self.loss_kind = loss
         self.batch_size, self.eval_batch = int(batch_size), int(eval_batch)
         self.optimizer = EnsembleRMSprop(dict(model.named_parameters()), learning_rate, rho, eps)
@@ -42,29 +45,32 @@ class EnsembleTrainer:
             p[e] = fresh[name][0]
             self.optimizer.square[name][e] = 0.0
 
-    def forward(self, members: list[int], batch: Batch) -> GroundingOutput:
-        """Forward of the ``members`` (all, or a subset sliced out of the stacked parameters)."""
+    def forward(self, members: list[int], batch: Batch, noise: NoiseDraw | None = None) -> GroundingOutput:
+        """Forward of the ``members`` (all, or a subset sliced out of the stacked parameters);
+        ``noise`` (training only) jitters inputs and cell assembly (``model.noise``)."""
         steps = batch.targets.shape[-1]
         if len(members) == self.n_members:
-            return self.model(batch.streams, batch.lengths, steps)
+            return self.model(batch.streams, batch.lengths, steps, noise=noise)
         idx = torch.tensor(members)
         tensors = {name: p[idx] for name, p in self.model.named_parameters()}
         buffers = dict(self.model.named_buffers())
         tensors.update({name: buffers[name][idx] for name in self.model.member_buffer_names})
-        return functional_call(self.model, tensors, (batch.streams, batch.lengths), {"steps": steps})
+        return functional_call(self.model, tensors, (batch.streams, batch.lengths),
+                               {"steps": steps, "noise": noise})
 
     def train_epoch(self, train_rows: list[np.ndarray], seeds: list[int], epoch: int,
                     training: np.ndarray) -> np.ndarray:
         """One pass over each training member's rows; mean train loss per member (NaN if idle)."""
         totals = np.zeros(self.n_members)
         counts = np.zeros(self.n_members)
-        for step in epoch_batches(train_rows, seeds, epoch, self.batch_size):
+        for j, step in enumerate(epoch_batches(train_rows, seeds, epoch, self.batch_size)):
             members = [e for e in range(self.n_members) if training[e] and step[e] is not None]
             if not members:
                 continue
             index, weights = pad_rows([step[e] for e in members], self.batch_size)
             batch = self.corpus.batch(index, weights)
-            out = self.forward(members, batch)
+            noise = noise_draw(seeds, members, epoch, j, self.input_noise, self.context_noise)
+            out = self.forward(members, batch, noise)
             losses = self.coding.loss(out.io, batch.targets, batch.weights, self.loss_kind)
             self.optimizer.zero_grad()
             losses.sum().backward()

@@ -1,0 +1,167 @@
+"""Where a finished run loses what its test rows need (``python -m model diagnose RUN``).
+
+For every split of a run, each property of a test row (the action, the object's colour word,
+its noun, the whole object) is read at four stages of the model, always trained on the
+split's training rows and judged on its test rows:
+
+- ``inputs``: a linear probe (:func:`model.probe.probe_features`' classifier) of the pooled
+  input streams (the mean and standard deviation of every dimension over the real steps);
+- ``encoders``: the same probe of the encoder contexts (the Csc states of every modality's
+  encoder at its sequence's end, concatenated);
+- ``cell assembly``: the same probe of the decoder's initial Csc state;
+- ``decoder``: the run's own output, the word of that property produced entirely right at its
+  position (the verb, the colour word, the noun, every object word), as ``model.metrics``
+  counts words.
+
+Only test rows whose value occurs among the split's training rows count at every stage (a
+linear probe cannot name a class it never saw; a new object's *name* is such a class, its
+colour and noun are not). A property that falls from one stage to the next is lost there:
+under ``--holdout object`` the inputs carry a new object's colour and noun far better than the
+decoder names them, which says what stops compositional naming.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from collect.packed import PackedSet, load_packed
+from model.config import TrainConfig
+from model.data import TensorCorpus, pad_rows
+from model.errors import ModelError
+from model.metrics import mean_se, word_spans
+from model.probe import pooled, probe_features
+from model.protocol import load_member
+from model.targets import target_sequences
+
+STAGES: tuple[str, ...] = ("inputs", "encoders", "cell assembly", "decoder")
+PROPERTIES: tuple[str, ...] = ("action", "colour", "noun", "object")
+
+
+def row_properties(packed: PackedSet) -> dict[str, np.ndarray]:
+    """Per row: the action performed, the colour word ('' where the label names none), the noun (the label's last
+    word) and the object's words (the label after its verb)."""
+    labels = [str(x).split() for x in packed.labels]
+    colours = [str(c) if str(c) in w[1:] else "" for c, w in zip(packed.object_color, labels)]
+    return {"action": packed.action.astype(str),
+            "colour": np.asarray(colours),
+            "noun": np.asarray([w[-1] if len(w) > 1 else "" for w in labels]),
+            "object": np.asarray([" ".join(w[1:]) for w in labels])}
+
+
+def judged_rows(values: np.ndarray, train: np.ndarray, test: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(training rows with a value, test rows whose value occurs among them); '' = no value."""
+    fit = train[values[train] != ""]
+    known = np.unique(values[fit])
+    return fit, test[(values[test] != "") & np.isin(values[test], known)]
+
+
+def decoder_hits(predicted: np.ndarray, target: np.ndarray, packed_rows: list[list[str]],
+                 colours: np.ndarray, separator: int | None, ignored: tuple[int, ...]) -> dict[str, np.ndarray]:
+    """Per row and property: the word (or words) produced entirely right at its position.
+
+    ``packed_rows`` are the rows' label words; a row whose word count differs from its
+    target's word spans (cannot happen with the project's codings) counts as wrong."""
+    n = len(target)
+    hits = {p: np.zeros(n, dtype=bool) for p in PROPERTIES}
+    for row, spans in enumerate(word_spans(target, separator, ignored)):
+        words = packed_rows[row]
+        if len(spans) != len(words) or not spans:
+            continue
+        right = [bool(np.all(predicted[row, a:b] == target[row, a:b])) for a, b in spans]
+        hits["action"][row] = right[0]
+        hits["noun"][row] = len(right) > 1 and right[-1]
+        hits["object"][row] = len(right) > 1 and all(right[1:])
+        colour = str(colours[row])
+        hits["colour"][row] = bool(colour) and any(r for w, r in zip(words[1:], right[1:]) if w == colour)
+    return hits
+
+
+def _stage_features(model, packed: PackedSet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Encoder contexts [N, M * csc], cell assembly [N, csc] and the decoder's IO states."""
+    modalities = tuple(model.config.modalities)
+    corpus = TensorCorpus(packed, modalities, np.zeros((packed.n_pairs, 1), dtype=np.int64))
+    contexts, assembly, io = [], [], []
+    for start in range(0, packed.n_pairs, 60):
+        rows = np.arange(start, min(packed.n_pairs, start + 60))
+        index, weights = pad_rows([rows])
+        batch = corpus.batch(index, weights)
+        with torch.no_grad():
+            out = model(batch.streams, batch.lengths, int(model.config.output_steps))
+        contexts.append(out.csc_in[0].permute(1, 0, 2).reshape(len(rows), -1).numpy())
+        assembly.append(out.csc_out[0].numpy())
+        io.append(out.io[0])
+    return np.concatenate(contexts), np.concatenate(assembly), torch.cat(io)
+
+
+def diagnose_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
+    """Per split and on average, each property's accuracy at each stage (see the module
+    docstring); ``corpus`` defaults to the run's own (its splits index its rows)."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "results.json").is_file():
+        raise ModelError(f"{run_dir}: not a finished run (no results.json)")
+    config = TrainConfig.load(run_dir / "config.json")
+    corpus = Path(corpus or config.corpus)
+    packed = load_packed(corpus, teacher=config.teacher)
+    splits = json.loads((run_dir / "splits.json").read_text())
+    if any(max(max(s["train"]), max(s["test"])) >= packed.n_pairs for s in splits):
+        raise ModelError(f"--corpus {corpus}: its rows are not the ones the run's splits index "
+                         f"(it has {packed.n_pairs})")
+    props = row_properties(packed)
+    words = [str(x).split() for x in packed.labels]
+    per_split = []
+    for k, split in enumerate(splits):
+        model, coding = load_member(run_dir, k)
+        modalities = tuple(model.config.modalities)
+        inputs = np.concatenate([pooled(packed, m) for m in modalities], axis=1)
+        contexts, assembly, io = _stage_features(model, packed)
+        train, test = np.asarray(split["train"]), np.asarray(split["test"])
+        predicted = coding.predict(io[torch.from_numpy(test)]).numpy()
+        target = target_sequences(coding, packed)[test][:, :predicted.shape[1]]
+        hits = decoder_hits(predicted, target, [words[i] for i in test], props["colour"][test],
+                            coding.separator, coding.ignored)
+        figures = {}
+        for prop in PROPERTIES:
+            y = props[prop]
+            fit, rows = judged_rows(y, train, test)
+            cell = {"rows": int(len(rows))}
+            if len(rows):
+                folds = [(fit, rows)]
+                for stage, x in (("inputs", inputs), ("encoders", contexts), ("cell assembly", assembly)):
+                    cell[stage] = 100.0 * probe_features(x, y, folds)[0]
+                cell["decoder"] = 100.0 * float(hits[prop][np.isin(test, rows)].mean())
+                values, counts = np.unique(y[folds[0][0]], return_counts=True)
+                cell["chance"] = 100.0 * float((y[rows] == values[np.argmax(counts)]).mean())
+            figures[prop] = cell
+        per_split.append(figures)
+    summary = {}
+    for prop in PROPERTIES:
+        summary[prop] = {"rows": int(sum(s[prop]["rows"] for s in per_split))}
+        for stage in STAGES + ("chance",):
+            values = [s[prop][stage] for s in per_split if stage in s[prop]]
+            summary[prop][stage] = list(mean_se(values)) if values else [math.nan, math.nan]
+    return {"run": str(run_dir), "corpus": str(corpus), "holdout": config.holdout,
+            "splits": len(splits), "per_split": per_split, "summary": summary}
+
+
+def diagnose_markdown(result: dict) -> str:
+    """Rows: properties; columns: the stages and chance; cells: mean ± SE % over the splits."""
+    lines = [f"Where {result['run']} (holdout {result['holdout']}, {result['splits']} splits) loses "
+             f"its test rows' properties: accuracy % (mean ± SE over splits) on test rows whose "
+             f"value occurs in training", "",
+             "| property | test rows | " + " | ".join(STAGES) + " | chance |",
+             "|---|---|" + "---|" * (len(STAGES) + 1)]
+    for prop in PROPERTIES:
+        cell = result["summary"][prop]
+        if not cell["rows"]:
+            lines.append(f"| {prop} | 0 (none seen in training) |" + " |" * (len(STAGES) + 1))
+            continue
+        values = []
+        for stage in STAGES + ("chance",):
+            mean, se = cell[stage]
+            values.append(f"{mean:.1f}" + (f" ± {se:.1f}" if not math.isnan(se) else ""))
+        lines.append(f"| {prop} | {cell['rows']} | " + " | ".join(values) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,71 @@
+"""`model diagnose RUN`: where a run loses its test rows' action, colour, noun and object."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from collect.corpus.synthetic import make_synthetic_corpus
+from model.cli import main
+from model.diagnose import decoder_hits, judged_rows
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+SEP = 0
+
+
+def test_decoder_hits_count_each_word_right_at_its_position():
+    # "push red car" as symbols: push = 1 2, red = 3, car = 4 5 (SEP between words)
+    target = np.array([[1, 2, SEP, 3, SEP, 4, 5, -1],
+                       [1, 2, SEP, 3, SEP, 4, 5, -1],
+                       [1, 2, SEP, 3, SEP, 4, 5, -1]])
+    predicted = np.array([[1, 2, SEP, 3, SEP, 4, 5, 9],    # all right (after the end: not scored)
+                          [1, 7, SEP, 3, SEP, 4, 6, 0],    # verb and noun wrong, colour right
+                          [1, 2, SEP, 3, SEP, 4, 5, 0]])
+    words = [["push", "red", "car"]] * 3
+    hits = decoder_hits(predicted, target, words, np.array(["red", "red", ""]), SEP, ())
+    assert hits["action"].tolist() == [True, False, True]
+    assert hits["colour"].tolist() == [True, True, False]  # no colour word named: never a hit
+    assert hits["noun"].tolist() == [True, False, True]
+    assert hits["object"].tolist() == [True, False, True]
+
+
+def test_only_test_values_seen_in_training_are_judged():
+    values = np.array(["red", "blue", "", "red", "green", "blue", ""])
+    fit, rows = judged_rows(values, np.array([0, 1, 2]), np.array([3, 4, 5, 6]))
+    assert fit.tolist() == [0, 1] and rows.tolist() == [3, 5]  # green unseen, '' has no value
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("diagnose")
+    corpus = make_synthetic_corpus(root / "corpus", 40, 0, max_len=60)
+    out = root / "run"
+    assert main(["train", "--corpus", str(corpus), "--splits", "2", "--epochs", "6", "--out", str(out),
+                 "--no-progress", "--threads", "1"]) == 0
+    return out
+
+
+def test_the_decoder_stage_is_the_runs_own_test_result(run, capsys):
+    assert main(["diagnose", str(run)]) == 0
+    printed = capsys.readouterr().out
+    result = json.loads((run / "diagnosis.json").read_text())
+    results = json.loads((run / "results.json").read_text())
+    splits = json.loads((run / "splits.json").read_text())
+    assert (run / "diagnosis.md").read_text() == printed.split("written:")[0]
+    for k, figures in enumerate(result["per_split"]):
+        # every action occurs in training: the decoder's action figure is the run's verb accuracy
+        assert figures["action"]["rows"] == len(splits[k]["test"])
+        assert figures["action"]["decoder"] == pytest.approx(100.0 * results["per_split"][k]["verb_accuracy"])
+        for prop, cell in figures.items():
+            if cell["rows"]:
+                assert all(0.0 <= cell[s] <= 100.0 for s in ("inputs", "encoders", "cell assembly", "decoder"))
+    assert "| action |" in printed and "cell assembly" in printed
+
+
+def test_a_run_that_has_not_finished_is_one_error_line(tmp_path, capsys):
+    (tmp_path / "half").mkdir()
+    assert main(["diagnose", str(tmp_path / "half")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a finished run" in err[0]
+    assert not (tmp_path / "half" / "diagnosis.md").exists()
