@@ -20,6 +20,7 @@ import numpy as np
 
 from .actions import ObjectFrame, Trajectory, action_script, plan
 from .current import CurrentModel
+from .distractors import place_distractors
 from .kinematics import ARM_JOINTS
 from .motors import EMIL_MOTORS, MOTORS, MX64
 from .objects import spawn
@@ -119,6 +120,16 @@ def varied_color(object_name: str, variation: SceneVariation) -> tuple[float, fl
     return tinted(object_spec(object_name).color, variation.object_tint) if variation.object_tint else None
 
 
+def put_objects(world, object_name: str, placement: Placement, variation: SceneVariation) -> BuiltObject:
+    """Put the episode's object down at ``placement`` in its varied shade, then the
+    variation's distractors (after it: its body id is the unvaried one); none settled yet."""
+    obj = spawn(world, object_name, 0, settle=False, placement=placement,  # placement given: no seed used
+                color=varied_color(object_name, variation))
+    if variation.distractors:
+        place_distractors(world, variation.distractors, object_name)
+    return obj
+
+
 def run_episode(
     world,
     object_name: str,
@@ -141,8 +152,7 @@ def run_episode(
     robot, bc = world.robot, world.bc
     variation = variation or SceneVariation()
     placement = varied_placement(variation, placement_seed)
-    obj = spawn(world, object_name, placement_seed, settle=False, placement=placement,
-                color=varied_color(object_name, variation))
+    obj = put_objects(world, object_name, placement, variation)
     if on_object is not None:
         on_object(obj)
     for _ in range(SETTLE_STEPS):

@@ -24,6 +24,7 @@ from .render.cameras import CameraSettings, EyeCameras, TeacherCamera, backdrop_
 from .render.clip import Clip
 from .render.eyes import EYES
 from .render.ground_truth import Box
+from .render.room import BuiltRoom, build_room
 from .render.table_textures import apply_table_texture
 from .variation import SceneVariation, add_mic_noise
 from .world import World
@@ -63,15 +64,17 @@ def varied_camera(camera: CameraSettings, variation: SceneVariation) -> CameraSe
     return camera if variation.light is None else replace(camera, light=variation.light)
 
 
-def vary_scene(world: World, variation: SceneVariation) -> None:
-    """Put the variation's head pose (held by the head motors: the logged positions show it)
-    and table texture into a fresh world, before any camera or backdrop draws it."""
+def vary_scene(world: World, variation: SceneVariation) -> BuiltRoom | None:
+    """Put the variation's head pose (held by the head motors: the logged positions show it),
+    table texture and room into a fresh world, before any camera or backdrop draws it; returns
+    the room made (None without one)."""
     if variation.head_offset_deg is not None:
         goal = world.robot.head_goal_towards(world.marked_spot)
         world.robot.reset({m: goal[m] + math.radians(d) for m, d in zip(("head_z", "head_y"),
                                                                           variation.head_offset_deg)})
     if variation.table_texture is not None:
         apply_table_texture(world.bc, world.table, variation.table_texture)
+    return build_room(world.bc, variation.room) if variation.room is not None else None
 
 
 def record_sample(object_name: str, action: str, seed: int, settings: RecordingSettings | None = None,
@@ -83,10 +86,10 @@ def record_sample(object_name: str, action: str, seed: int, settings: RecordingS
     settings = replace(settings, camera=varied_camera(settings.camera, variation))
     t_start = time.perf_counter()
     with World(seed=0, renderer=settings.camera.renderer) as world, ExitStack() as stack:
-        vary_scene(world, variation)
+        room = vary_scene(world, variation)
         backdrop = None
         if settings.table_backdrop and backdrop_allowed(settings.camera):
-            backdrop = stack.enter_context(TableBackdrop(world.bc, world.table, variation.table_texture))
+            backdrop = stack.enter_context(TableBackdrop(world.bc, world.table, variation.table_texture, room))
         eyes = EyeCameras(world.bc, world.robot, settings.camera, world.marked_spot, backdrop)
         teacher = TeacherCamera(world.bc, settings.camera, backdrop=backdrop) if settings.teacher else None
         shape = (settings.camera.height, settings.camera.width)

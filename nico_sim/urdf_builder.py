@@ -78,6 +78,10 @@ INDEX_HEIGHT_OFFSET = 0.016  # the two index fingers sit above and below the thu
 THUMB_RADIUS = FINGER_RADIUS + 0.001
 HAND_OPENING = PALM_WIDTH - 3 * FINGER_RADIUS - THUMB_RADIUS
 """Clear gap between the open index fingers and the thumb (m)."""
+ARM_REACH = UPPER_ARM + FOREARM + WRIST + math.hypot(
+    PALM_LENGTH + FINGER_PROXIMAL + FINGER_DISTAL, PALM_WIDTH / 2, PALM_HEIGHT / 2) + FINGER_RADIUS
+"""The farthest any point of the right arm gets from its shoulder joint (m): the links' lengths
+and the hand's half-diagonal to its fingertips."""
 
 TABLE_HEIGHT = 0.43
 TABLE_TOP_SIZE = (0.60, 0.80, 0.03)

@@ -27,6 +27,17 @@ Knobs and their default ranges (``DEFAULT_RANGES``; a corpus may narrow or widen
   an assumption, not a measurement). Currents are noisy in every episode already
   (``nico_sim.current``: the drivers' sensor noise and quantisation). The levels are fixed;
   the noise's seed varies per episode.
+- ``room``: a room round the table instead of the white void (``nico_sim.render.room``): the
+  wall colour (uniform from ``WALL_COLORS``) and the floor (from ``FLOOR_TEXTURES``), the
+  distances of the wall the robot faces (``far_wall_m``), of the wall behind it
+  (``back_wall_m``) and of the side walls (``side_wall_m``), uniform in their ranges, and a
+  window in the far wall: its centre along the wall uniform in +-``window_y_m`` (kept on the
+  wall), its width and sill height uniform in theirs. Visual only: it changes pixels, never
+  the physics.
+- ``distractors``: ``count`` other catalog objects (a whole number uniform in the range, never
+  the episode's object), put down on the table beyond the arm's reach and the object's
+  zone, each yawed uniformly in +-``yaw_deg`` (``nico_sim.distractors`` says how the positions
+  are chosen). The label and the ground-truth boxes stay the episode's object's.
 
 ``SCENE_VARIANTS`` are four fixed scenes (CALVIN-style A-D; A the unvaried one), each a
 ``SceneVariation`` with its own lamp, head pose and spot on the table.
@@ -39,9 +50,11 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
+from .distractors import Distractor, draw_distractors
+from .render.room import FLOOR_TEXTURES, WALL_COLORS, Room
 from .render.table_textures import TABLE_TEXTURES
 
-KNOBS = ("placement", "lighting", "camera", "noise", "texture")
+KNOBS = ("placement", "lighting", "camera", "noise", "texture", "room", "distractors")
 
 DEFAULT_RANGES: dict[str, dict[str, object]] = {
     "placement": {"offset_m": 0.05, "yaw_deg": 180.0},
@@ -50,6 +63,9 @@ DEFAULT_RANGES: dict[str, dict[str, object]] = {
     "camera": {"head_z_deg": 4.0, "head_y_deg": 4.0},
     "noise": {"mic_dbfs": -60.0},
     "texture": {"hue_deg": 6.0, "saturation": 0.12, "value": 0.12},
+    "room": {"far_wall_m": [1.6, 2.4], "back_wall_m": [0.6, 1.2], "side_wall_m": [1.2, 2.0],
+             "window_y_m": 0.6, "window_width_m": [0.6, 1.2], "sill_m": [0.2, 0.5]},
+    "distractors": {"count": [1.0, 2.0], "yaw_deg": 180.0},
 }
 # what a range may be set to (a `--vary-config` outside these is refused)
 LIMITS: dict[str, dict[str, tuple[float, float]]] = {
@@ -59,7 +75,12 @@ LIMITS: dict[str, dict[str, tuple[float, float]]] = {
     "camera": {"head_z_deg": (0.0, 15.0), "head_y_deg": (0.0, 15.0)},
     "noise": {"mic_dbfs": (-100.0, -20.0)},
     "texture": {"hue_deg": (0.0, 15.0), "saturation": (0.0, 0.3), "value": (0.0, 0.3)},
+    # walls beyond the arm, the table and the caregiver's camera, within the cameras' far plane
+    "room": {"far_wall_m": (1.5, 3.0), "back_wall_m": (0.5, 2.0), "side_wall_m": (1.0, 2.5),
+             "window_y_m": (0.0, 2.0), "window_width_m": (0.3, 2.0), "sill_m": (0.0, 1.0)},
+    "distractors": {"count": (1.0, 3.0), "yaw_deg": (0.0, 180.0)},
 }
+WHOLE_NUMBERS = {("distractors", "count")}  # ranges that take whole numbers only
 
 MX64_TICK_DEG = 360.0 / 4096
 SR_TICK_DEG = 360.0 / 1024
@@ -97,6 +118,8 @@ def check_ranges(ranges: dict | None) -> dict[str, dict[str, object]]:
                     (len(vals) == 2 and vals[0] > vals[1]):
                 shape = "[low, high]" if isinstance(DEFAULT_RANGES[knob][name], list) else "a number"
                 raise VariationError(f"{knob}.{name} = {value!r}: must be {shape} within [{lo}, {hi}]")
+            if (knob, name) in WHOLE_NUMBERS and any(v != int(v) for v in vals):
+                raise VariationError(f"{knob}.{name} = {value!r}: must be whole numbers within [{lo}, {hi}]")
             out[knob][name] = [float(v) for v in vals] if len(vals) == 2 else float(vals[0])
     return out
 
@@ -129,6 +152,8 @@ class SceneVariation:
     table_texture: str | None = None  # one of nico_sim.render.table_textures.TABLE_TEXTURES
     object_tint: tuple[float, float, float] | None = None  # hue shift (deg), saturation and value factors
     scene_variant: str | None = None  # the preset (SCENE_VARIANTS) these values come from
+    room: Room | None = None  # floor, walls and window round the table (nico_sim.render.room)
+    distractors: tuple[Distractor, ...] | None = None  # other objects on the table (nico_sim.distractors)
 
     @property
     def empty(self) -> bool:
@@ -152,6 +177,10 @@ class SceneVariation:
                               "object_value_factor": self.object_tint[2]}
         if self.placement_shift is not None:
             out["placement_shift"] = {"dx_m": self.placement_shift[0], "dy_m": self.placement_shift[1]}
+        if self.room is not None:
+            out["room"] = self.room.as_record()
+        if self.distractors is not None:
+            out["distractors"] = [d.as_record() for d in self.distractors]
         if self.scene_variant is not None:
             out["scene_variant"] = self.scene_variant
         return out
@@ -182,8 +211,10 @@ def _uniform(rng, spec) -> float:
     return float(rng.uniform(-spec, spec))
 
 
-def draw_variation(knobs, seed: int, ranges: dict | None = None) -> SceneVariation:
-    """The values of ``knobs`` for an episode with variation seed ``seed``."""
+def draw_variation(knobs, seed: int, ranges: dict | None = None, object_name: str | None = None) -> SceneVariation:
+    """The values of ``knobs`` for an episode with variation seed ``seed``; ``object_name``:
+    the episode's object, which the distractors are never and keep clear of (None: any
+    catalog object may be drawn, and they keep clear of the largest)."""
     knobs = check_knobs(knobs)
     ranges = check_ranges(ranges)
     # one stream per knob, spawned in a fixed order: a knob added later takes the next child
@@ -213,7 +244,23 @@ def draw_variation(knobs, seed: int, ranges: dict | None = None) -> SceneVariati
         values["table_texture"] = TABLE_TEXTURES[int(rng.integers(len(TABLE_TEXTURES)))]
         values["object_tint"] = (_uniform(rng, r["hue_deg"]), 1.0 + _uniform(rng, r["saturation"]),
                                  1.0 + _uniform(rng, r["value"]))
+    if "room" in knobs:
+        values["room"] = _draw_room(np.random.default_rng(streams["room"]), ranges["room"])
+    if "distractors" in knobs:
+        rng, r = np.random.default_rng(streams["distractors"]), ranges["distractors"]
+        values["distractors"] = draw_distractors(rng, object_name, r["count"], r["yaw_deg"],
+                                                 LIMITS["placement"]["offset_m"][1])
     return SceneVariation(**values)
+
+
+def _draw_room(rng, r: dict) -> Room:
+    wall = list(WALL_COLORS)[int(rng.integers(len(WALL_COLORS)))]
+    floor = FLOOR_TEXTURES[int(rng.integers(len(FLOOR_TEXTURES)))]
+    far, back, side = _uniform(rng, r["far_wall_m"]), _uniform(rng, r["back_wall_m"]), _uniform(rng, r["side_wall_m"])
+    width = min(_uniform(rng, r["window_width_m"]), 2.0 * side)
+    room_y = side - width / 2  # the window stays on its wall
+    window_y = float(np.clip(_uniform(rng, r["window_y_m"]), -room_y, room_y))
+    return Room(wall, floor, far, back, side, window_y, width, _uniform(rng, r["sill_m"]))
 
 
 def tinted(rgb: tuple[float, float, float], tint: tuple[float, float, float]) -> tuple[float, float, float]:

@@ -21,7 +21,7 @@ def _one(job):
     from nico_sim.world import World
 
     name, action, seed, knobs = job
-    variation = draw_variation(knobs, seed) if knobs else None
+    variation = draw_variation(knobs, seed, object_name=name) if knobs else None
     with World(seed=0) as w:
         if variation is not None:
             vary_scene(w, variation)

@@ -70,6 +70,10 @@ def test_warmer_light_is_redder():
     ({"placement": {"offset_m": 0.5}}, "placement.offset_m = 0.5"),
     ({"lighting": {"kelvin": [6000, 3000]}}, "lighting.kelvin"),
     ({"lighting": {"kelvin": 4000}}, "[low, high]"),
+    ({"room": {"far_wall_m": [1.0, 2.0]}}, "room.far_wall_m = [1.0, 2.0]"),
+    ({"room": {"sill_m": 0.3}}, "room.sill_m"),
+    ({"distractors": {"count": [1, 5]}}, "distractors.count = [1, 5]"),
+    ({"distractors": {"count": [1, 1.5]}}, "whole numbers"),
 ])
 def test_a_range_out_of_its_limits_is_refused_by_name(ranges, part):
     with pytest.raises(VariationError, match=part.replace("[", r"\[").replace(".", r"\.")):
@@ -295,3 +299,199 @@ def test_each_table_texture_is_its_own_image():
     assert all(img.shape == (256, 256, 3) and img.dtype == np.uint8 for img in images)
     assert len({img.tobytes() for img in images}) == len(TABLE_TEXTURES)
     assert np.array_equal(images[0], table_texture_image(TABLE_TEXTURES[0]))  # deterministic
+
+
+# ---------------------------------------------------------------------------------------
+# room and distractors
+# ---------------------------------------------------------------------------------------
+
+WITH_TEACHER = RecordingSettings(camera=CameraSettings(width=48, height=36), teacher=True, audio=True)
+
+
+@pytest.fixture(scope="module")
+def base_teacher():
+    return record_sample(OBJECT, ACTION, SEED, WITH_TEACHER)
+
+
+def _same_streams(rec, base) -> None:
+    assert np.array_equal(rec.episode.position_deg, base.episode.position_deg)
+    assert np.array_equal(rec.episode.current, base.episode.current)
+    assert np.array_equal(rec.audio, base.audio)
+    assert rec.boxes == base.boxes  # the ground truth is the object's, where it was
+
+
+def test_room_changes_the_eye_and_teacher_views_not_motors_currents_or_audio(base_teacher):
+    v = draw_variation(["room"], 11)
+    rec = record_sample(OBJECT, ACTION, SEED, WITH_TEACHER, variation=v)
+    for view in ("left", "right", "teacher"):
+        changed = (getattr(rec, view) != getattr(base_teacher, view)).any(axis=-1).mean()
+        assert changed > 0.05, f"{view}: {changed:.1%} of the pixels changed"
+    _same_streams(rec, base_teacher)
+    assert rec.variation == {"room": v.room.as_record()}
+    assert draw_variation(["room"], 11).room == v.room != draw_variation(["room"], 12).room
+
+
+def test_a_room_laid_under_with_the_table_equals_drawing_it_each_frame():
+    from nico_sim.kinematics import ARM_JOINTS
+    from nico_sim.recording import vary_scene
+    from nico_sim.render.backdrop import TableBackdrop
+    from nico_sim.render.cameras import EyeCameras, TeacherCamera
+    from nico_sim.world import World
+
+    def frames(with_backdrop: bool, knobs=("room", "texture")) -> list[np.ndarray]:
+        v = draw_variation(knobs, 5)
+        with World(seed=0) as w:
+            room = vary_scene(w, v)
+            bd = TableBackdrop(w.bc, w.table, v.table_texture, room) if with_backdrop else None
+            eyes = EyeCameras(w.bc, w.robot, SETTINGS.camera, w.marked_spot, bd)
+            teacher = TeacherCamera(w.bc, SETTINGS.camera, backdrop=bd)
+            out = []
+            home = dict(zip(ARM_JOINTS, w.robot.joint_angles(ARM_JOINTS)))
+            for lift in (0.0, -0.5):  # the arm in front of the table and the room, then raised
+                w.robot.reset({"r_shoulder_y": float(home["r_shoulder_y"]) + lift})
+                for f in (eyes.render("left", segmentation=True), eyes.render("right"), teacher.render(segmentation=True)):
+                    out += [f.rgb.copy(), f.seg.copy()]
+            if bd is not None:
+                assert bd.laid == 6 and bd.redrawn == 0
+                scene_alone = EyeCameras(w.bc, w.robot, SETTINGS.camera, w.marked_spot).render("left").seg
+                assert set(room.bodies).isdisjoint(np.unique(scene_alone))  # the room is drawn from the backdrop
+                assert set(room.bodies) & set(np.unique(out[1]))
+                bd.close()
+            return out
+
+    drawn, laid = frames(False), frames(True)
+    assert not np.array_equal(drawn[4], frames(False, ("texture",))[4])  # the room shows to the teacher
+    for i, (a, b) in enumerate(zip(drawn, laid)):
+        assert np.array_equal(a, b), f"image {i} differs in {int((a != b).sum())} values"
+
+
+def test_a_rooms_walls_stand_beyond_the_arm_and_collide_with_nothing():
+    from nico_sim import urdf_builder as ub
+    from nico_sim.render.room import Room, build_room, check_room
+    from nico_sim.world import World
+
+    rooms = [draw_variation(["room"], s, check_ranges({"room": {"back_wall_m": [0.5, 0.5], "side_wall_m": [1.0, 1.0]}})).room
+             for s in range(20)]
+    assert len({r.wall for r in rooms}) > 1 and len({r.floor for r in rooms}) > 1
+    for r in rooms:
+        check_room(r)  # the nearest walls the limits allow
+        assert abs(r.window_y_m) + r.window_width_m / 2 <= r.side_wall_m
+    with World(seed=0) as w:
+        built = build_room(w.bc, rooms[0])
+        assert all(w.bc.getCollisionShapeData(b, -1) == () for b in built.bodies)
+    with pytest.raises(ValueError, match="arm's reach"):
+        check_room(Room("sage", "oak", 2.0, ub.ARM_REACH - 0.01, 1.5, 0.0, 1.0, 0.3))
+
+
+def _distractor_episode(object_name: str, action: str, seed: int, variation):
+    """An episode with the variation's distractors; each physics step, which distractor the
+    robot or the object touched; returns (episode, distractor bodies, poses put down, touched)."""
+    from nico_sim.episode import run_episode
+    from nico_sim.world import World
+
+    with World(seed=0) as w:
+        seen: dict = {"touched": set()}
+
+        def on_object(obj):
+            seen["obj"] = obj.body
+            seen["bodies"] = list(range(obj.body + 1, w.bc.getNumBodies()))
+            seen["poses"] = [w.bc.getBasePositionAndOrientation(b)[0][:2] for b in seen["bodies"]]
+
+        def on_step(_torque, _speed):
+            for b in seen["bodies"]:
+                for other in (w.robot_id, seen["obj"]):
+                    if w.bc.getContactPoints(bodyA=other, bodyB=b):
+                        seen["touched"].add((other, b))
+
+        episode = run_episode(w, object_name, action, seed, on_object=on_object, on_step=on_step, variation=variation)
+    return episode, seen["bodies"], seen["poses"], seen["touched"]
+
+
+@pytest.mark.parametrize("object_name, action, seed", [
+    (OBJECT, ACTION, 0),  # a duck on the far edge, straight beyond the push
+    ("large_red ball", "scoot", 3),  # the ball that rolled the farthest in the default corpus
+])
+def test_distractors_are_other_objects_the_arm_and_the_object_never_touch(object_name, action, seed):
+    v = draw_variation(["distractors"], seed, object_name=object_name)
+    episode, bodies, poses, touched = _distractor_episode(object_name, action, seed, v)
+    assert len(bodies) == len(v.distractors) >= 1
+    assert all(d.name != object_name for d in v.distractors)
+    assert np.allclose(poses, [(d.x, d.y) for d in v.distractors])  # the extra bodies are the distractors
+    assert touched == set()
+    assert episode.object_name == object_name
+
+
+def test_distractors_appear_in_the_views_leave_the_streams_and_are_recorded(base_teacher):
+    v = draw_variation(["distractors"], 0, object_name=OBJECT)  # a duck on the far edge, which the eyes see
+    rec = record_sample(OBJECT, ACTION, SEED, WITH_TEACHER, variation=v)
+    for view in ("left", "right", "teacher"):
+        assert not np.array_equal(getattr(rec, view)[0], getattr(base_teacher, view)[0]), view
+    _same_streams(rec, base_teacher)
+    assert rec.variation == {"distractors": [d.as_record() for d in v.distractors]}
+    assert rec.episode.object_name == OBJECT
+
+
+def test_drawn_distractors_keep_out_of_the_arms_reach_and_the_objects_zone():
+    from nico_sim import urdf_builder as ub
+    from nico_sim.distractors import SHOULDER_XY, footprint_radius, object_zone
+    from nico_sim.objects import object_names, object_spec
+
+    (tx, ty), (sx, sy) = ub.TABLE_CENTER_XY, ub.TABLE_TOP_SIZE[:2]
+    counts = set()
+    for name in object_names():
+        (x0, x1), (y0, y1) = object_zone(name, 0.08)
+        assert x0 < ub.MARKED_SPOT_XY[0] - 0.08 and x1 > ub.MARKED_SPOT_XY[0] + 0.08 + 0.05  # it holds a push
+        for seed in range(4):
+            drawn = draw_variation(["distractors"], seed, object_name=name).distractors
+            counts.add(len(drawn))
+            assert name not in {d.name for d in drawn} and len({d.name for d in drawn}) == len(drawn)
+            for d in drawn:
+                r = footprint_radius(object_spec(d.name))
+                assert abs(d.x - tx) + r <= sx / 2 and abs(d.y - ty) + r <= sy / 2  # on the table
+                assert math.hypot(d.x - SHOULDER_XY[0], d.y - SHOULDER_XY[1]) - r > ub.ARM_REACH
+                assert d.x - r > x1 or d.y - r > y1  # beyond the object's zone (far edge or left side)
+    assert counts == {1, 2}
+
+
+def test_a_distractors_footprint_holds_its_body():
+    from nico_sim.distractors import footprint_radius
+    from nico_sim.objects import object_names, object_spec
+    from nico_sim.objects.builder import build
+    from nico_sim.world import World
+
+    with World(seed=0) as w:
+        for name in object_names():
+            spec = object_spec(name)
+            obj = build(w.bc, spec, (0.0, 1.0, 1.0), 0.0)
+            corners = [w.bc.getAABB(obj.body, link) for link in obj.links]
+            reach = max(math.hypot(x, y - 1.0) for lo, hi in corners for x in (lo[0], hi[0]) for y in (lo[1], hi[1]))
+            if spec.shape == "sphere":
+                reach /= math.sqrt(2.0)  # a box's corner lies outside the ball
+            assert reach <= footprint_radius(spec) + 1e-6, name
+
+
+def test_room_and_distractors_keep_the_other_knobs_values_and_follow_the_seed():
+    both = draw_variation(["lighting", "room", "distractors"], 3, object_name=OBJECT)
+    assert both.light == draw_variation(["lighting"], 3).light
+    assert both.room == draw_variation(["room"], 3).room
+    assert both.distractors == draw_variation(["distractors"], 3, object_name=OBJECT).distractors
+    assert draw_variation(["distractors"], 4, object_name=OBJECT).distractors != both.distractors
+
+
+def test_a_corpus_with_a_room_and_distractors_labels_only_its_object(tmp_path, capsys):
+    from collect.cli import main
+    from collect.language import label_words
+
+    out = tmp_path / "corpus"
+    assert main(["run", "--out", str(out), *TINY_VARIED, "--no-teacher", "--vary", "room,distractors"]) == 0
+    assert verify_corpus(out)[0] == []
+    manifest = json.loads((out / ACTION / str(SEED) / layout.MANIFEST_FILE).read_text())
+    assert set(manifest["variation"]) == {"room", "distractors"}
+    assert OBJECT not in {d["name"] for d in manifest["variation"]["distractors"]}
+    assert manifest["words"] == list(label_words(ACTION, OBJECT)) and manifest["object_name"] == OBJECT
+    with sqlite3.connect(out / layout.DB_FILE) as conn:
+        assert conn.execute("SELECT object_name FROM sample").fetchall() == [(OBJECT,)]
+    capsys.readouterr()
+    assert main(["info", str(out)]) == 0
+    shown = capsys.readouterr().out
+    assert "room (far_wall_m [1.6, 2.4]" in shown and "distractors (count [1.0, 2.0]" in shown

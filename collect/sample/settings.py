@@ -70,5 +70,5 @@ def variation(job: SampleJob, settings: SampleSettings):
 
     base = SCENE_VARIANTS[scene_variant(job, settings)] if settings.scene_variants else SceneVariation()
     if settings.vary:
-        base = base.merged(draw_variation(settings.vary, variation_seed(job), settings.vary_ranges))
+        base = base.merged(draw_variation(settings.vary, variation_seed(job), settings.vary_ranges, job.object_name))
     return base

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .builder import BuiltObject, build
-from .catalog import object_spec
+from .catalog import ObjectSpec, object_spec
 
 POSITION_SIGMA = 0.006  # m, per horizontal axis (clipped at 1.5 cm): "about 1 cm"
 YAW_SIGMA = math.radians(6.0)  # clipped at 15 degrees
@@ -51,10 +51,18 @@ def spawn(world, name: str, seed: int, settle: bool = True, placement: Placement
     # the human puts the part the robot grasps on the mark: long objects lie further out
     x = spot[0] + pl.dx + spec.grasp_setback * math.cos(pl.yaw)
     y = spot[1] + pl.dy + spec.grasp_setback * math.sin(pl.yaw)
-    obj = build(world.bc, spec, (x, y, spot[2] + 0.2), pl.yaw)
-    lo = min(world.bc.getAABB(obj.body, link)[0][2] for link in obj.links)
-    pos, orn = world.bc.getBasePositionAndOrientation(obj.body)
-    world.bc.resetBasePositionAndOrientation(obj.body, (pos[0], pos[1], pos[2] - (lo - spot[2]) + DROP_CLEARANCE), orn)
+    obj = put_down(world, spec, x, y, pl.yaw)
     if settle:
         world.step(SETTLE_STEPS)
+    return obj
+
+
+def put_down(world, spec: ObjectSpec, x: float, y: float, yaw: float) -> BuiltObject:
+    """Build ``spec`` with its base over (x, y), turned by ``yaw``, its lowest point
+    DROP_CLEARANCE above the table top; not settled."""
+    top = world.marked_spot[2]
+    obj = build(world.bc, spec, (x, y, top + 0.2), yaw)
+    lo = min(world.bc.getAABB(obj.body, link)[0][2] for link in obj.links)
+    pos, orn = world.bc.getBasePositionAndOrientation(obj.body)
+    world.bc.resetBasePositionAndOrientation(obj.body, (pos[0], pos[1], pos[2] - (lo - top) + DROP_CLEARANCE), orn)
     return obj

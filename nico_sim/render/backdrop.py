@@ -27,6 +27,11 @@ sample drawn with the table shown in every frame.
 Frames, boxes and segmentation of a sample without redraws are identical
 (tests/test_backdrop.py, tests/test_recording_identity.py).
 
+A room round the table (the ``room`` knob, ``nico_sim.render.room``) never moves either: the
+backdrop hides it in the scene too, makes it again in its own client beside the table, and
+lays the two under every frame the same way (what the scene draws of it with the table is the
+same set of pixels; a near tie shows both again).
+
 Only for the ``"tiny"`` renderer: the EGL plugin draws alpha differently.
 """
 from __future__ import annotations
@@ -38,6 +43,7 @@ import numpy as np
 
 from .. import urdf_builder as ub
 from .._pybullet import BulletClient, c_output_silenced, p
+from .room import BuiltRoom, build_room
 
 # Returned depths (0 near .. 1 far) this close are a tie the composite cannot settle: 4 float
 # steps at 1.0, 8 at 0.5-1 (measured: every differing pixel lay within 1 step)
@@ -52,10 +58,11 @@ class TableBackdrop:
     a frame rendered without it, or says the frame must be drawn with the table
     (``table_shown()``). ``laid`` and ``redrawn`` count the frames of each kind. ``close()``
     shows the scene's table again and drops the private client; the backdrop is also a
-    context manager.
+    context manager. ``texture``: the table's texture (the ``texture`` knob); ``room``: the
+    scene's room (the ``room`` knob), laid under with the table.
     """
 
-    def __init__(self, bc, table: int, texture: str | None = None):
+    def __init__(self, bc, table: int, texture: str | None = None, room: BuiltRoom | None = None):
         self.bc = bc
         self.table = int(table)
         with c_output_silenced():
@@ -67,10 +74,19 @@ class TableBackdrop:
             apply_table_texture(self._own, self._own_table, texture)
         pos, orn = bc.getBasePositionAndOrientation(self.table)
         self._own.resetBasePositionAndOrientation(self._own_table, pos, orn)
-        self._colours = self._shape_colours(bc, self.table)
-        if self._shape_colours(self._own, self._own_table) != self._colours:
-            self._own.disconnect()
-            raise ValueError(f"body {table} is not the table of {ub.TABLE_URDF.name} as loaded (its visual shapes differ)")
+        pairs = [(self.table, self._own_table)]  # (scene body, its twin in the own client)
+        if room is not None:
+            pairs += zip(room.bodies, build_room(self._own, room.room).bodies)
+        self._colours = [(body, self._shape_colours(bc, body)) for body, _ in pairs]
+        for (body, colours), (_, twin) in zip(self._colours, pairs):
+            if self._shape_colours(self._own, twin) != colours:
+                self._own.disconnect()
+                what = "the table of " + ub.TABLE_URDF.name if body == self.table else "a part of the room"
+                raise ValueError(f"body {body} is not {what} as loaded (its visual shapes differ)")
+        # the own client's segmentation ids (and -1, nothing) to the scene's
+        self._scene_id = np.full(self._own.getNumBodies() + 1, -1, dtype=np.int32)
+        for body, twin in pairs:
+            self._scene_id[twin + 1] = body
         self._cache: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._set_alpha(hidden=True)
         self._closed = False
@@ -88,14 +104,16 @@ class TableBackdrop:
         return out
 
     def _set_alpha(self, hidden: bool) -> None:
-        for link, index, rgba in self._colours:
-            colour = [*rgba[:3], 0.0] if hidden else list(rgba)
-            self.bc.changeVisualShape(self.table, link, shapeIndex=index, rgbaColor=colour)
+        for body, colours in self._colours:
+            for link, index, rgba in colours:
+                colour = [*rgba[:3], 0.0] if hidden else list(rgba)
+                self.bc.changeVisualShape(body, link, shapeIndex=index, rgbaColor=colour)
 
     def layer(self, view: list[float], proj: list[float], width: int, height: int,
               render_kw: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The table alone from this camera: rgba uint8 [H, W, 4], depth float32 [H, W],
-        segmentation int32 [H, W] (the scene's table id, -1 elsewhere); cached."""
+        """The table (and room) alone from this camera: rgba uint8 [H, W, 4], depth float32
+        [H, W], segmentation int32 [H, W] (the scene's ids of the table and room, -1
+        elsewhere); cached."""
         if self._closed:
             raise RuntimeError("this TableBackdrop is closed")
         key = (width, height, tuple(view), tuple(proj), tuple(sorted(render_kw.items())))
@@ -104,7 +122,7 @@ class TableBackdrop:
             w, h, rgba, depth, seg = self._own.getCameraImage(width, height, view, proj, flags=0, **render_kw)
             rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
             depth = np.asarray(depth, dtype=np.float32).reshape(h, w)
-            seg = np.where(np.asarray(seg).reshape(h, w) == self._own_table, self.table, -1).astype(np.int32)
+            seg = self._scene_id[np.asarray(seg).reshape(h, w) + 1]
             for a in (rgba, depth, seg):
                 a.flags.writeable = False
             if len(self._cache) >= LAYERS_KEPT:
@@ -132,7 +150,7 @@ class TableBackdrop:
 
     @contextmanager
     def table_shown(self) -> Iterator[None]:
-        """The scene's table drawn again meanwhile (for a frame with a near tie)."""
+        """The scene's table (and room) drawn again meanwhile (for a frame with a near tie)."""
         self._set_alpha(hidden=False)
         try:
             yield
