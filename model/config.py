@@ -29,6 +29,10 @@ LOSSES: tuple[str, ...] = ("ce", "mse")
 # (y0 = 0 as in the authors' code, then decoder_lead + 1 steps before the first output: the
 # zero activations hold the context back one step more).
 DECODER_STARTS: tuple[str, ...] = ("lead", "reference", "zero-lead")
+# What the decoder hears of the cell assembly: "initial" (the paper's: its Csc units' initial
+# state only) or "every-step" (also a learned projection of it added to every unit's input at
+# every step, initialised at zero, so training starts from the paper's model).
+DECODER_CONTEXTS: tuple[str, ...] = ("initial", "every-step")
 
 
 def parse_modalities(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
@@ -62,6 +66,7 @@ class ModelConfig:
     csc: int = 12
     decoder_lead: int = 1
     decoder_start: str = "zero-lead"  # the verb from the first output on (docs/results.md)
+    decoder_context: str = "initial"  # DECODER_CONTEXTS
     input_norm: str = "standard"
     impl: str = "native"  # the C++ loop (model/native); "fused" where it cannot be built
     precision: str = "fp32"  # "bf16": the recurrences' products in bfloat16 (impl native only);
@@ -96,6 +101,9 @@ class ModelConfig:
         if self.decoder_start not in DECODER_STARTS:
             raise ModelError(f"unknown decoder start {self.decoder_start!r}; allowed: "
                              f"{', '.join(DECODER_STARTS)}")
+        if self.decoder_context not in DECODER_CONTEXTS:
+            raise ModelError(f"unknown decoder context {self.decoder_context!r}; allowed: "
+                             f"{', '.join(DECODER_CONTEXTS)}")
         if self.input_norm not in INPUT_NORMS:
             raise ModelError(f"unknown input normalisation {self.input_norm!r}; allowed: "
                              f"{', '.join(INPUT_NORMS)}")

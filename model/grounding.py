@@ -74,6 +74,8 @@ class GroundingModel(nn.Module):
         self.assembly_b = nn.Parameter(torch.zeros(len(self.seeds), config.csc))
         self.decoder = CTRNNStack(config.decoder_sizes(), config.decoder_tau0, config.variant,
                                   generators)
+        if config.decoder_context == "every-step":  # zero: training starts from the paper's model
+            self.context_W = nn.Parameter(torch.zeros(len(self.seeds), config.csc, self.decoder.n_units))
         for m in config.modalities:  # identity until set_input_statistics
             dim = config.encoder_sizes(m)[0]
             self.register_buffer(f"input_mean_{m}", torch.zeros(len(self.seeds), dim))
@@ -207,7 +209,9 @@ class GroundingModel(nn.Module):
         H = self.decoder.n_units
         lead = self.decoder_lead_steps
         z0 = torch.cat([csc_out.new_zeros(E, B, H - csc), csc_out], dim=-1)
-        if self.config.decoder_start == "lead":
+        if self.config.decoder_context == "every-step":
+            Z = self._decode_hearing_context(csc_out, z0, a, c, cb, V, lead + steps)
+        elif self.config.decoder_start == "lead":
             Z = recurrence(None, None, cb, a, V, z0, steps=lead + steps, **self._kernel)
         else:  # y0 = 0: the first step hears no activation, only the leak and the bias
             z1 = a[:, None, :] * z0 + cb[:, None, :]
@@ -217,6 +221,22 @@ class GroundingModel(nn.Module):
             Z = torch.cat([z1[None], *rest])
         Z = Z.permute(1, 2, 0, 3)
         return Z if all_states else Z[:, :, lead:, :self.config.output_dim]
+
+    def _decode_hearing_context(self, csc_out, z0, a, c, cb, V, total: int) -> torch.Tensor:
+        """The decoder with the cell assembly also heard at every step: each unit's input
+        gains ``csc_out @ context_W``; a plain autograd loop (the decoder's few steps are
+        cheap beside the encoders). States [total, E, B, H], the decoder start as above."""
+        drive = cb[:, None, :] + c[:, None, :] * torch.bmm(csc_out, self.context_W)
+        a3 = a[:, None, :]
+        z = z0
+        states = []
+        for t in range(total):
+            if t == 0 and self.config.decoder_start != "lead":
+                z = a3 * z + drive  # y0 = 0: the first step hears no activation
+            else:
+                z = a3 * z + drive + torch.bmm(torch.tanh(z), V)
+            states.append(z)
+        return torch.stack(states)
 
     def forward(self, streams: dict[str, torch.Tensor], lengths: torch.Tensor,
                 steps: int | None = None, noise: NoiseDraw | None = None) -> GroundingOutput:
