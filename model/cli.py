@@ -14,7 +14,7 @@ from pathlib import Path
 from collect.corpus.synthetic import SYNTH_DEFAULTS, make_synthetic_corpus
 from collect.packed import CorpusError
 from collect.ray_engine import ENGINES, engine_error
-from model.config import DECODER_CONTEXTS, DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
+from model.config import DECODER_CONTEXTS, DECODER_FEEDBACKS, DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
 from model.ctrnn import VARIANTS
 from model.draws import draw_dir
 from model.errors import ModelError
@@ -30,6 +30,7 @@ TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConf
                   "seed": TrainConfig.seed, "checkpoint_every": TrainConfig.checkpoint_every,
                   "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start,
                   "decoder_context": ModelConfig.decoder_context,
+                  "decoder_feedback": ModelConfig.decoder_feedback,
                   "precision": "auto", "impl": ModelConfig.impl, "holdout": TrainConfig.holdout,
                   "restarts": TrainConfig.restarts, "input_noise": TrainConfig.input_noise,
                   "context_noise": TrainConfig.context_noise}
@@ -95,6 +96,10 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    help="initial: the cell assembly is the decoder's initial Csc state (the paper's); "
                    "every-step: also heard by every decoder unit at every step "
                    f"(default {ModelConfig.decoder_context})")
+    p.add_argument("--decoder-feedback", choices=DECODER_FEEDBACKS, default=None,
+                   help="none: the decoder has zero input (the paper's); previous: its IO units hear "
+                   "the symbol of the step before (the target's in training, its own when it speaks) "
+                   f"(default {ModelConfig.decoder_feedback})")
     p.add_argument("--precision", choices=PRECISION_CHOICES, default=None,
                    help="fp32: float32 throughout; bf16: the recurrences' products with bfloat16 "
                    "operands (AMX tiles where the CPU has them), states and sums in float32; auto: "
@@ -223,7 +228,7 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
             "model": old.model.variant, "modalities": ",".join(old.model.modalities),
             "representation": old.model.representation, "loss": old.model.loss,
             "input_norm": old.model.input_norm, "decoder_start": old.model.decoder_start,
-            "decoder_context": old.model.decoder_context,
+            "decoder_context": old.model.decoder_context, "decoder_feedback": old.model.decoder_feedback,
             "precision": old.model.precision, "impl": old.model.impl})
     representation = _value(args, "representation", stored)
     loss = _value(args, "loss", stored) or ("ce" if representation == "phonetic" else "mse")
@@ -233,6 +238,7 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
                         input_norm=_value(args, "input_norm", stored),
                         decoder_start=_value(args, "decoder_start", stored),
                         decoder_context=_value(args, "decoder_context", stored),
+                        decoder_feedback=_value(args, "decoder_feedback", stored),
                         precision=_precision(args, stored), impl=_value(args, "impl", stored))
     glove = _value(args, "glove", stored)
     config = TrainConfig(corpus=corpus, teacher=bool(_value(args, "teacher", stored)),
@@ -259,6 +265,7 @@ def _table_config(args: argparse.Namespace) -> TrainConfig:
     model = ModelConfig(input_norm=args.input_norm or TRAIN_DEFAULTS["input_norm"],
                         decoder_start=args.decoder_start or TRAIN_DEFAULTS["decoder_start"],
                         decoder_context=args.decoder_context or TRAIN_DEFAULTS["decoder_context"],
+                        decoder_feedback=args.decoder_feedback or TRAIN_DEFAULTS["decoder_feedback"],
                         precision=_precision(args, None), impl=args.impl or TRAIN_DEFAULTS["impl"])
     return TrainConfig(corpus=str(Path(args.corpus).resolve()), model=model,
                        glove=None if glove is None else str(Path(glove).resolve()),

@@ -33,6 +33,10 @@ DECODER_STARTS: tuple[str, ...] = ("lead", "reference", "zero-lead")
 # state only) or "every-step" (also a learned projection of it added to every unit's input at
 # every step, initialised at zero, so training starts from the paper's model).
 DECODER_CONTEXTS: tuple[str, ...] = ("initial", "every-step")
+# What the decoder hears of its own output: "none" (the paper's: zero input) or "previous"
+# (the symbol of the step before on its IO units' inputs: the target's in training, its own
+# argmax when it speaks; phonetic representation only).
+DECODER_FEEDBACKS: tuple[str, ...] = ("none", "previous")
 
 
 def parse_modalities(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
@@ -67,6 +71,7 @@ class ModelConfig:
     decoder_lead: int = 1
     decoder_start: str = "zero-lead"  # the verb from the first output on (docs/results.md)
     decoder_context: str = "initial"  # DECODER_CONTEXTS
+    decoder_feedback: str = "none"  # DECODER_FEEDBACKS
     input_norm: str = "standard"
     impl: str = "native"  # the C++ loop (model/native); "fused" where it cannot be built
     precision: str = "fp32"  # "bf16": the recurrences' products in bfloat16 (impl native only);
@@ -104,6 +109,12 @@ class ModelConfig:
         if self.decoder_context not in DECODER_CONTEXTS:
             raise ModelError(f"unknown decoder context {self.decoder_context!r}; allowed: "
                              f"{', '.join(DECODER_CONTEXTS)}")
+        if self.decoder_feedback not in DECODER_FEEDBACKS:
+            raise ModelError(f"unknown decoder feedback {self.decoder_feedback!r}; allowed: "
+                             f"{', '.join(DECODER_FEEDBACKS)}")
+        if self.decoder_feedback != "none" and self.representation != "phonetic":
+            raise ModelError("--decoder-feedback previous needs the phonetic representation "
+                             "(it feeds back the symbol produced)")
         if self.input_norm not in INPUT_NORMS:
             raise ModelError(f"unknown input normalisation {self.input_norm!r}; allowed: "
                              f"{', '.join(INPUT_NORMS)}")

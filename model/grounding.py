@@ -200,17 +200,20 @@ class GroundingModel(nn.Module):
         start, lead = self.config.decoder_start, self.config.decoder_lead
         return {"lead": lead, "reference": 0, "zero-lead": lead + 1}[start]
 
-    def decode(self, csc_out: torch.Tensor, steps: int, all_states: bool = False) -> torch.Tensor:
+    def decode(self, csc_out: torch.Tensor, steps: int, all_states: bool = False,
+               teacher: torch.Tensor | None = None) -> torch.Tensor:
         """Decoder IO states [E, B, steps, D] from the Csc initial state [E, B, csc]
-        (or, with ``all_states``, every unit's z [E, B, lead + steps, H], lead steps first)."""
+        (or, with ``all_states``, every unit's z [E, B, lead + steps, H], lead steps first).
+        ``teacher`` [E, B, >= steps] (symbols, -1 padded): with ``decoder_feedback="previous"``
+        the symbols fed back in training; None: the decoder's own."""
         E, B, csc = csc_out.shape
         a, c, V = self.decoder.coefficients()
         cb = c * self.decoder.b
         H = self.decoder.n_units
         lead = self.decoder_lead_steps
         z0 = torch.cat([csc_out.new_zeros(E, B, H - csc), csc_out], dim=-1)
-        if self.config.decoder_context == "every-step":
-            Z = self._decode_hearing_context(csc_out, z0, a, c, cb, V, lead + steps)
+        if self.config.decoder_context == "every-step" or self.config.decoder_feedback != "none":
+            Z = self._decode_loop(csc_out, z0, a, c, cb, V, lead, steps, teacher)
         elif self.config.decoder_start == "lead":
             Z = recurrence(None, None, cb, a, V, z0, steps=lead + steps, **self._kernel)
         else:  # y0 = 0: the first step hears no activation, only the leak and the bias
@@ -222,30 +225,48 @@ class GroundingModel(nn.Module):
         Z = Z.permute(1, 2, 0, 3)
         return Z if all_states else Z[:, :, lead:, :self.config.output_dim]
 
-    def _decode_hearing_context(self, csc_out, z0, a, c, cb, V, total: int) -> torch.Tensor:
-        """The decoder with the cell assembly also heard at every step: each unit's input
-        gains ``csc_out @ context_W``; a plain autograd loop (the decoder's few steps are
-        cheap beside the encoders). States [total, E, B, H], the decoder start as above."""
-        drive = cb[:, None, :] + c[:, None, :] * torch.bmm(csc_out, self.context_W)
+    def _decode_loop(self, csc_out, z0, a, c, cb, V, lead: int, steps: int,
+                     teacher: torch.Tensor | None) -> torch.Tensor:
+        """The decoder as a plain autograd loop (its few steps are cheap beside the encoders),
+        for the variants beyond the paper's: with ``decoder_context="every-step"`` each unit's
+        input gains ``csc_out @ context_W`` at every step; with ``decoder_feedback="previous"``
+        the IO units hear, from the second output on, the one-hot symbol of the output before
+        (``teacher``'s, else the decoder's own argmax). States [lead + steps, E, B, H], the
+        decoder start as above."""
+        drive = cb[:, None, :]
+        if self.config.decoder_context == "every-step":
+            drive = drive + c[:, None, :] * torch.bmm(csc_out, self.context_W)
+        feedback = self.config.decoder_feedback == "previous"
+        D = self.config.output_dim
+        gain = c[:, None, :D]
         a3 = a[:, None, :]
         z = z0
         states = []
-        for t in range(total):
+        for t in range(lead + steps):
             if t == 0 and self.config.decoder_start != "lead":
                 z = a3 * z + drive  # y0 = 0: the first step hears no activation
             else:
                 z = a3 * z + drive + torch.bmm(torch.tanh(z), V)
+            k = t - lead  # the output step this is
+            if feedback and k >= 1:
+                if teacher is not None:
+                    prev = teacher[:, :, k - 1]
+                    heard = nn.functional.one_hot(prev.clamp(min=0), D).to(z.dtype) * (prev >= 0)[..., None]
+                else:
+                    heard = nn.functional.one_hot(states[-1][..., :D].argmax(-1), D).to(z.dtype)
+                z = torch.cat([z[..., :D] + gain * heard, z[..., D:]], dim=-1)
             states.append(z)
         return torch.stack(states)
 
     def forward(self, streams: dict[str, torch.Tensor], lengths: torch.Tensor,
-                steps: int | None = None, noise: NoiseDraw | None = None) -> GroundingOutput:
+                steps: int | None = None, noise: NoiseDraw | None = None,
+                teacher: torch.Tensor | None = None) -> GroundingOutput:
         csc_in = self.encode(streams, lengths, noise=noise)
         csc_out = self.assemble(csc_in)
         jitter = noise.context(tuple(csc_out.shape[1:])) if noise is not None else None
         if jitter is not None:
             csc_out = csc_out + jitter
-        io = self.decode(csc_out, self.config.output_steps if steps is None else steps)
+        io = self.decode(csc_out, self.config.output_steps if steps is None else steps, teacher=teacher)
         return GroundingOutput(io=io, csc_in=csc_in, csc_out=csc_out)
 
     # ------------------------------------------------------------------- timescales, members

@@ -45,18 +45,21 @@ class EnsembleTrainer:
             p[e] = fresh[name][0]
             self.optimizer.square[name][e] = 0.0
 
-    def forward(self, members: list[int], batch: Batch, noise: NoiseDraw | None = None) -> GroundingOutput:
+    def forward(self, members: list[int], batch: Batch, noise: NoiseDraw | None = None,
+                training: bool = False) -> GroundingOutput:
         """Forward of the ``members`` (all, or a subset sliced out of the stacked parameters);
-        ``noise`` (training only) jitters inputs and cell assembly (``model.noise``)."""
+        ``noise`` (training only) jitters inputs and cell assembly (``model.noise``);
+        ``training``: a decoder that hears its previous output hears the target's."""
         steps = batch.targets.shape[-1]
+        teacher = batch.targets if training and self.model.config.decoder_feedback != "none" else None
         if len(members) == self.n_members:
-            return self.model(batch.streams, batch.lengths, steps, noise=noise)
+            return self.model(batch.streams, batch.lengths, steps, noise=noise, teacher=teacher)
         idx = torch.tensor(members)
         tensors = {name: p[idx] for name, p in self.model.named_parameters()}
         buffers = dict(self.model.named_buffers())
         tensors.update({name: buffers[name][idx] for name in self.model.member_buffer_names})
         return functional_call(self.model, tensors, (batch.streams, batch.lengths),
-                               {"steps": steps, "noise": noise})
+                               {"steps": steps, "noise": noise, "teacher": teacher})
 
     def train_epoch(self, train_rows: list[np.ndarray], seeds: list[int], epoch: int,
                     training: np.ndarray) -> np.ndarray:
@@ -70,7 +73,7 @@ class EnsembleTrainer:
             index, weights = pad_rows([step[e] for e in members], self.batch_size)
             batch = self.corpus.batch(index, weights)
             noise = noise_draw(seeds, members, epoch, j, self.input_noise, self.context_noise)
-            out = self.forward(members, batch, noise)
+            out = self.forward(members, batch, noise, training=True)
             losses = self.coding.loss(out.io, batch.targets, batch.weights, self.loss_kind)
             self.optimizer.zero_grad()
             losses.sum().backward()
