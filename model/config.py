@@ -30,8 +30,9 @@ LOSSES: tuple[str, ...] = ("ce", "mse")
 # zero activations hold the context back one step more).
 DECODER_STARTS: tuple[str, ...] = ("lead", "reference", "zero-lead")
 # What the decoder hears of the cell assembly: "initial" (the paper's: its Csc units' initial
-# state only) or "every-step" (also a learned projection of it added to every unit's input at
-# every step, initialised at zero, so training starts from the paper's model).
+# state only) or "every-step" (the default: also a learned projection of it added to every
+# unit's input at every step, initialised at zero, so training starts from the paper's model;
+# docs/results.md: +16 points on unseen pairs, +5 on the paper's split, no stalled split).
 DECODER_CONTEXTS: tuple[str, ...] = ("initial", "every-step")
 # What the decoder hears of its own output: "none" (the paper's: zero input) or "previous"
 # (the symbol of the step before on its IO units' inputs: the target's in training, its own
@@ -70,7 +71,7 @@ class ModelConfig:
     csc: int = 12
     decoder_lead: int = 1
     decoder_start: str = "zero-lead"  # the verb from the first output on (docs/results.md)
-    decoder_context: str = "initial"  # DECODER_CONTEXTS
+    decoder_context: str = "every-step"  # DECODER_CONTEXTS; a stored config without it: "initial"
     decoder_feedback: str = "none"  # DECODER_FEEDBACKS
     input_norm: str = "standard"
     impl: str = "native"  # the C++ loop (model/native); "fused" where it cannot be built
@@ -138,6 +139,8 @@ class ModelConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ModelError(f"unknown model config key(s): {', '.join(unknown)}")
+        data = dict(data)
+        data.setdefault("decoder_context", "initial")  # stored before the key existed: the paper's
         return cls(**data)
 
 

@@ -21,7 +21,7 @@ def _streams(config: ModelConfig, E: int, B: int = 3, T: int = 9):
 
 @pytest.mark.parametrize("start", ["lead", "reference", "zero-lead"])
 def test_it_starts_as_the_papers_decoder(start):
-    paper = GroundingModel(ModelConfig(decoder_start=start, impl="reference"), [3, 4])
+    paper = GroundingModel(ModelConfig(decoder_start=start, decoder_context="initial", impl="reference"), [3, 4])
     hearing = GroundingModel(ModelConfig(decoder_start=start, decoder_context="every-step", impl="reference"), [3, 4])
     state = hearing.state_dict()
     assert torch.count_nonzero(state.pop("context_W")) == 0
