@@ -16,6 +16,10 @@
   on the input (IO hears the context only through Cf, which hears it one step late).
   ``decoder_start="zero-lead"`` keeps y0 = 0 and runs ``decoder_lead + 1`` steps before
   the first output, so that every output can depend on the input.
+- beyond the paper: ``decoder_context="every-step"`` (the default) adds a learned projection
+  of the cell assembly to every decoder unit's input at every step (zero at the start, so
+  training starts from the paper's decoder), and ``decoder_feedback="previous"`` lets the
+  IO units hear the previous output symbol; both run the decoder as a plain autograd loop;
 - input standardisation (``input_norm="standard"``, default): each member's streams are
   shifted and scaled per dimension by its training rows' statistics (buffers
   ``input_mean_<m>`` and ``input_scale_<m>``, set by :meth:`set_input_statistics`;
