@@ -59,16 +59,16 @@ def judged_rows(values: np.ndarray, train: np.ndarray, test: np.ndarray) -> tupl
     return fit, test[(values[test] != "") & np.isin(values[test], known)]
 
 
-def decoder_hits(predicted: np.ndarray, target: np.ndarray, packed_rows: list[list[str]],
+def decoder_hits(predicted: np.ndarray, target: np.ndarray, label_words: list[list[str]],
                  colours: np.ndarray, separator: int | None, ignored: tuple[int, ...]) -> dict[str, np.ndarray]:
     """Per row and property: the word (or words) produced entirely right at its position.
 
-    ``packed_rows`` are the rows' label words; a row whose word count differs from its
+    ``label_words`` are the rows' label words; a row whose word count differs from its
     target's word spans (cannot happen with the project's codings) counts as wrong."""
     n = len(target)
     hits = {p: np.zeros(n, dtype=bool) for p in PROPERTIES}
     for row, spans in enumerate(word_spans(target, separator, ignored)):
-        words = packed_rows[row]
+        words = label_words[row]
         if len(spans) != len(words) or not spans:
             continue
         right = [bool(np.all(predicted[row, a:b] == target[row, a:b])) for a, b in spans]
@@ -112,15 +112,16 @@ def diagnose_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
                          f"(it has {packed.n_pairs})")
     props = row_properties(packed)
     words = [str(x).split() for x in packed.labels]
+    inputs = np.concatenate([pooled(packed, m) for m in config.model.modalities], axis=1)
+    targets = None  # the run's coding is shared by its splits
     per_split = []
     for k, split in enumerate(splits):
         model, coding = load_member(run_dir, k)
-        modalities = tuple(model.config.modalities)
-        inputs = np.concatenate([pooled(packed, m) for m in modalities], axis=1)
+        targets = target_sequences(coding, packed) if targets is None else targets
         contexts, assembly, io = _stage_features(model, packed)
         train, test = np.asarray(split["train"]), np.asarray(split["test"])
         predicted = coding.predict(io[torch.from_numpy(test)]).numpy()
-        target = target_sequences(coding, packed)[test][:, :predicted.shape[1]]
+        target = targets[test][:, :predicted.shape[1]]
         hits = decoder_hits(predicted, target, [words[i] for i in test], props["colour"][test],
                             coding.separator, coding.ignored)
         figures = {}
@@ -131,10 +132,10 @@ def diagnose_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
             if len(rows):
                 folds = [(fit, rows)]
                 for stage, x in (("inputs", inputs), ("encoders", contexts), ("cell assembly", assembly)):
-                    cell[stage] = 100.0 * probe_features(x, y, folds)[0]
+                    accuracy, chance = probe_features(x, y, folds)
+                    cell[stage] = 100.0 * accuracy
                 cell["decoder"] = 100.0 * float(hits[prop][np.isin(test, rows)].mean())
-                values, counts = np.unique(y[folds[0][0]], return_counts=True)
-                cell["chance"] = 100.0 * float((y[rows] == values[np.argmax(counts)]).mean())
+                cell["chance"] = 100.0 * chance  # the same folds at every stage
             figures[prop] = cell
         per_split.append(figures)
     summary = {}

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from model.errors import ModelError
+
 
 @dataclass(frozen=True)
 class NoiseDraw:
@@ -39,8 +41,6 @@ class NoiseDraw:
 
 def check_sigma(name: str, value: float) -> float:
     """A noise level: a finite number >= 0 (0 = off)."""
-    from model.errors import ModelError
-
     value = float(value)
     if not np.isfinite(value) or value < 0:
         raise ModelError(f"--{name} must be a number >= 0 (0 = off), got {value}")
