@@ -198,6 +198,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# the options that go into a ModelConfig / TrainConfig field of the same name, for `train`
+# and the tables alike (a new option is added here once)
+MODEL_FIELDS = ("input_norm", "decoder_start", "decoder_context", "decoder_feedback", "impl")
+PROTOCOL_FIELDS = ("splits", "seed", "epochs", "patience", "holdout", "restarts", "input_noise",
+                   "context_noise")
+
+
 def _value(args, name: str, stored: dict | None):
     given = getattr(args, name, None)
     if given is not None:
@@ -224,33 +231,21 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
         if not (stored_dir / "config.json").is_file():
             raise ModelError(f"nothing to resume in {stored_dir} (no config.json)")
         old = TrainConfig.load(stored_dir / "config.json")
-        stored = dict(old.to_dict(), **{
-            "model": old.model.variant, "modalities": ",".join(old.model.modalities),
-            "representation": old.model.representation, "loss": old.model.loss,
-            "input_norm": old.model.input_norm, "decoder_start": old.model.decoder_start,
-            "decoder_context": old.model.decoder_context, "decoder_feedback": old.model.decoder_feedback,
-            "precision": old.model.precision, "impl": old.model.impl})
+        stored = dict(old.to_dict(), model=old.model.variant, modalities=",".join(old.model.modalities),
+                      representation=old.model.representation, loss=old.model.loss,
+                      precision=old.model.precision,
+                      **{name: getattr(old.model, name) for name in MODEL_FIELDS})
     representation = _value(args, "representation", stored)
     loss = _value(args, "loss", stored) or ("ce" if representation == "phonetic" else "mse")
     model = ModelConfig(variant=_value(args, "model", stored),
                         modalities=parse_modalities(_value(args, "modalities", stored)),
-                        representation=representation, loss=loss,
-                        input_norm=_value(args, "input_norm", stored),
-                        decoder_start=_value(args, "decoder_start", stored),
-                        decoder_context=_value(args, "decoder_context", stored),
-                        decoder_feedback=_value(args, "decoder_feedback", stored),
-                        precision=_precision(args, stored), impl=_value(args, "impl", stored))
+                        representation=representation, loss=loss, precision=_precision(args, stored),
+                        **{name: _value(args, name, stored) for name in MODEL_FIELDS})
     glove = _value(args, "glove", stored)
     config = TrainConfig(corpus=corpus, teacher=bool(_value(args, "teacher", stored)),
                          glove=None if glove is None else str(Path(glove).resolve()),
-                         splits=_value(args, "splits", stored), seed=_value(args, "seed", stored),
-                         epochs=_value(args, "epochs", stored),
-                         patience=_value(args, "patience", stored),
-                         checkpoint_every=_value(args, "checkpoint_every", stored),
-                         holdout=_value(args, "holdout", stored),
-                         restarts=_value(args, "restarts", stored),
-                         input_noise=_value(args, "input_noise", stored),
-                         context_noise=_value(args, "context_noise", stored), model=model)
+                         checkpoint_every=_value(args, "checkpoint_every", stored), model=model,
+                         **{name: _value(args, name, stored) for name in PROTOCOL_FIELDS})
     if representation == "word" and config.glove is None:
         raise ModelError("the word representation needs --glove PATH, a GloVe-format text file "
                          "(one word and its vector per line); GloVe itself is not shipped here")
@@ -262,18 +257,10 @@ def train_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
 
 def _table_config(args: argparse.Namespace) -> TrainConfig:
     glove = getattr(args, "glove", None)
-    model = ModelConfig(input_norm=args.input_norm or TRAIN_DEFAULTS["input_norm"],
-                        decoder_start=args.decoder_start or TRAIN_DEFAULTS["decoder_start"],
-                        decoder_context=args.decoder_context or TRAIN_DEFAULTS["decoder_context"],
-                        decoder_feedback=args.decoder_feedback or TRAIN_DEFAULTS["decoder_feedback"],
-                        precision=_precision(args, None), impl=args.impl or TRAIN_DEFAULTS["impl"])
+    model = ModelConfig(precision=_precision(args, None), **{name: _value(args, name, None) for name in MODEL_FIELDS})
     return TrainConfig(corpus=str(Path(args.corpus).resolve()), model=model,
                        glove=None if glove is None else str(Path(glove).resolve()),
-                       splits=_value(args, "splits", None), seed=_value(args, "seed", None),
-                       epochs=_value(args, "epochs", None), patience=_value(args, "patience", None),
-                       holdout=_value(args, "holdout", None), restarts=_value(args, "restarts", None),
-                       input_noise=_value(args, "input_noise", None),
-                       context_noise=_value(args, "context_noise", None))
+                       **{name: _value(args, name, None) for name in PROTOCOL_FIELDS})
 
 
 def _check_corpus(config: TrainConfig, modalities: tuple[str, ...], teacher: bool) -> None:

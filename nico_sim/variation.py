@@ -8,8 +8,18 @@ every code path is the unvaried one (the same corpus, byte for byte).
 Knobs and their default ranges (``DEFAULT_RANGES``; a corpus may narrow or widen them within
 ``LIMITS``):
 - ``placement``: where the human puts the object: an offset from the marked spot, uniform in
-  +-``offset_m`` on both table axes, and a yaw uniform in +-``yaw_deg`` (a full turn by
-  default); replaces the small "about 1 cm, 6 degrees" placement of an unvaried episode.
+  ``dx_m`` (away from the robot) and ``dy_m`` (to its left), and a yaw uniform in
+  +-``yaw_deg`` (a full turn) for a toy whose footprint is round or square
+  (``ObjectSpec.turns_freely``), in +-``long_yaw_deg`` for a long one, which the hand takes
+  only front first; replaces the small "about 1 cm, 6 degrees" placement of an unvaried
+  episode. The default ranges are where NICO's arm does all four actions (measured in
+  docs/simulation.md, "What it does not do"): its hand reaches about 4 cm beyond the marked
+  spot at grasp height, so an object put 3 cm beyond it is pushed less than 2 cm; put 1.5 cm
+  nearer the robot the big die is pushed aside by the hand's sweep from home (every seed
+  tried), and 2-3 cm nearer a banana, a car or the die are no longer pulled (the hand cannot
+  come from behind them without turning: 40 degrees at 4.5 cm); across the table the arm
+  reaches 5 cm either side; and the open hand spans a long toy's width, not its length
+  (turned 20 degrees the tissues no longer fit).
 - ``lighting``: the lamp's direction (azimuth uniform in +-``azimuth_deg`` around the fixed
   lamp's, elevation in ``elevation_deg``), its diffuse intensity and the ambient term
   (uniform in their ranges), and its colour temperature in kelvin (uniform, converted to
@@ -51,13 +61,20 @@ from dataclasses import asdict, dataclass, fields, replace
 import numpy as np
 
 from .distractors import Distractor, draw_distractors
+from .objects.catalog import object_spec
 from .render.room import FLOOR_TEXTURES, WALL_COLORS, Room
 from .render.table_textures import TABLE_TEXTURES
+
+# where the arm does all four actions (measured: docs/simulation.md), and what may be asked
+PLACEMENT_NEAR, PLACEMENT_FAR = -0.01, 0.02  # m along x (away from the robot) from the marked spot
+PLACEMENT_LONG_YAW = 10.0  # deg a long toy may be turned from front first
+PLACEMENT_LIMIT = 0.08  # m: the largest offset a range may ask for, on either axis
 
 KNOBS = ("placement", "lighting", "camera", "noise", "texture", "room", "distractors")
 
 DEFAULT_RANGES: dict[str, dict[str, object]] = {
-    "placement": {"offset_m": 0.05, "yaw_deg": 180.0},
+    "placement": {"dx_m": [PLACEMENT_NEAR, PLACEMENT_FAR], "dy_m": [-0.05, 0.05], "yaw_deg": 180.0,
+                  "long_yaw_deg": PLACEMENT_LONG_YAW},
     "lighting": {"azimuth_deg": 60.0, "elevation_deg": [35.0, 80.0], "diffuse": [0.2, 0.5],
                  "ambient": [0.45, 0.75], "kelvin": [2700.0, 6500.0]},
     "camera": {"head_z_deg": 4.0, "head_y_deg": 4.0},
@@ -69,7 +86,8 @@ DEFAULT_RANGES: dict[str, dict[str, object]] = {
 }
 # what a range may be set to (a `--vary-config` outside these is refused)
 LIMITS: dict[str, dict[str, tuple[float, float]]] = {
-    "placement": {"offset_m": (0.0, 0.08), "yaw_deg": (0.0, 180.0)},
+    "placement": {"dx_m": (-PLACEMENT_LIMIT, PLACEMENT_LIMIT), "dy_m": (-PLACEMENT_LIMIT, PLACEMENT_LIMIT),
+                  "yaw_deg": (0.0, 180.0), "long_yaw_deg": (0.0, 180.0)},
     "lighting": {"azimuth_deg": (0.0, 180.0), "elevation_deg": (10.0, 90.0), "diffuse": (0.0, 1.0),
                  "ambient": (0.0, 1.0), "kelvin": (1500.0, 10000.0)},
     "camera": {"head_z_deg": (0.0, 15.0), "head_y_deg": (0.0, 15.0)},
@@ -221,9 +239,8 @@ def draw_variation(knobs, seed: int, ranges: dict | None = None, object_name: st
     streams = dict(zip(KNOBS, np.random.SeedSequence(int(seed)).spawn(len(KNOBS))))
     values: dict = {}
     if "placement" in knobs:
-        rng, r = np.random.default_rng(streams["placement"]), ranges["placement"]
-        values["placement"] = (_uniform(rng, r["offset_m"]), _uniform(rng, r["offset_m"]),
-                               math.radians(_uniform(rng, r["yaw_deg"])))
+        values["placement"] = _draw_placement(np.random.default_rng(streams["placement"]),
+                                              ranges["placement"], object_name)
     if "lighting" in knobs:
         rng, r = np.random.default_rng(streams["lighting"]), ranges["lighting"]
         az = math.radians(_LAMP_AZIMUTH_DEG + _uniform(rng, r["azimuth_deg"]))
@@ -249,8 +266,16 @@ def draw_variation(knobs, seed: int, ranges: dict | None = None, object_name: st
     if "distractors" in knobs:
         rng, r = np.random.default_rng(streams["distractors"]), ranges["distractors"]
         values["distractors"] = draw_distractors(rng, object_name, r["count"], r["yaw_deg"],
-                                                 LIMITS["placement"]["offset_m"][1])
+                                                 PLACEMENT_LIMIT)
     return SceneVariation(**values)
+
+
+def _draw_placement(rng, r: dict, object_name: str | None) -> tuple[float, float, float]:
+    """dx, dy (m) and yaw (rad): a toy that turns freely (or none named) any yaw in
+    +-yaw_deg, a long one within +-long_yaw_deg of front first."""
+    dx, dy = _uniform(rng, r["dx_m"]), _uniform(rng, r["dy_m"])
+    free = object_name is None or object_spec(object_name).turns_freely
+    return dx, dy, math.radians(_uniform(rng, r["yaw_deg"] if free else min(r["yaw_deg"], r["long_yaw_deg"])))
 
 
 def _draw_room(rng, r: dict) -> Room:
@@ -291,16 +316,17 @@ def add_mic_noise(audio: np.ndarray, dbfs: float, seed: int) -> np.ndarray:
 
 # CALVIN-style fixed scenes (`collect run --scene-variant A,B,C,D`): each differs from the
 # others in the lamp, the head's pose and where on the table the object is put (the human's
-# small placement noise on top); A is the unvaried scene. The knobs a variant fixes cannot be
+# small placement noise on top; the spots lie across the table, where the arm does all four
+# actions: within 0.5 cm of the mark along x); A is the unvaried scene. The knobs a variant fixes cannot be
 # drawn by --vary as well.
 SCENE_VARIANTS: dict[str, SceneVariation] = {
     "A": SceneVariation(scene_variant="A"),
     "B": SceneVariation(light=Light((-0.55, 0.55, 0.63), kelvin_rgb(3000.0), 0.30, 0.55, 3000.0),
                         head_offset_deg=(3.0, 0.0), placement_shift=(0.0, 0.03), scene_variant="B"),
     "C": SceneVariation(light=Light((0.15, 0.0, 0.99), kelvin_rgb(6500.0), 0.45, 0.70, 6500.0),
-                        head_offset_deg=(0.0, -3.0), placement_shift=(0.03, 0.0), scene_variant="C"),
+                        head_offset_deg=(0.0, -3.0), placement_shift=(0.005, -0.03), scene_variant="C"),
     "D": SceneVariation(light=Light((0.35, -0.75, 0.56), kelvin_rgb(4200.0), 0.25, 0.50, 4200.0),
-                        head_offset_deg=(-3.0, 2.0), placement_shift=(-0.02, -0.03), scene_variant="D"),
+                        head_offset_deg=(-3.0, 2.0), placement_shift=(-0.005, 0.015), scene_variant="D"),
 }
 VARIANT_KNOBS = ("placement", "lighting", "camera")  # what the variants fix
 

@@ -145,3 +145,45 @@ def test_key_poses_are_readable_data_and_unknown_actions_are_one_clear_error():
         assert any(p.hand for p in script.poses)
     with pytest.raises(UnknownActionError, match="'wave'.*push, pull, lift, scoot"):
         action_script("wave")
+
+
+def _plan_at(name: str, action: str, dx: float):
+    from nico_sim.actions import plan
+    from nico_sim.episode import object_frame
+    from nico_sim.objects.spawn import Placement, spawn
+    from nico_sim.robot import ARM_JOINTS
+
+    with World(seed=0) as w:
+        obj = spawn(w, name, 0, settle=False, placement=Placement(dx, 0.0, 0.0))
+        frame = object_frame(w, obj)
+        home = w.robot.joint_angles(ARM_JOINTS)
+    return frame, {s.phase: s for s in plan(action, frame, home, 1).segments}
+
+
+def test_an_object_put_nearer_than_the_human_zone_is_reached_over_its_top():
+    """Nearer the robot than the zone the human puts objects in, the sweep from home would
+    cross a tall object: the reach passes above it and the approach keeps its distance
+    from the spot; inside the zone the script's poses hold unchanged."""
+    from nico_sim.actions.plan import REACH_CLEARANCE
+
+    at_spot, spot_plan = _plan_at("big_yellow die", "pull", 0.0)
+    near, near_plan = _plan_at("big_yellow die", "pull", -0.035)
+    assert at_spot.nearness == 0.0 and near.nearness > 0.01
+    assert spot_plan["reach"].target[2] < at_spot.hi[2] + REACH_CLEARANCE  # the script's height
+    assert near_plan["reach"].target[2] >= near.hi[2] + REACH_CLEARANCE  # over the top
+    # the same seed jitters both plans alike: the approach comes in by the nearness exactly
+    setback = {k: p["enclose"].target[0] - p["approach"].target[0]
+               for k, p in (("spot", spot_plan), ("near", near_plan))}
+    assert setback["near"] == pytest.approx(setback["spot"] - near.nearness, abs=1e-9)
+
+
+@pytest.mark.parametrize("name, action, dx", [("big_yellow die", "pull", -0.01), ("small_yellow die", "push", 0.02)])
+def test_the_actions_succeed_at_the_ends_of_the_default_placement_range(name, action, dx):
+    """The default `placement` range ends where the arm still does the action: a wide die
+    pulled from the near end, a small one pushed from the far end."""
+    from nico_sim.variation import DEFAULT_RANGES, SceneVariation
+
+    assert dx in DEFAULT_RANGES["placement"]["dx_m"]
+    with World(seed=0) as w:
+        rec = run_episode(w, name, action, 1, variation=SceneVariation(placement=(dx, 0.0, 0.0)))
+    assert rec.outcome.success, rec.outcome.reason

@@ -15,6 +15,7 @@ from nico_sim.motors import EMIL_MOTORS, MOTORS, MX64
 from nico_sim.recording import RecordingSettings, record_sample
 from nico_sim.render.cameras import CameraSettings
 from nico_sim.variation import (
+    DEFAULT_RANGES,
     KNOBS,
     MX64_TICK_DEG,
     SCENE_VARIANTS,
@@ -48,14 +49,29 @@ def test_a_knob_added_leaves_the_other_knobs_values_as_they_were():
 
 
 def test_drawn_values_stay_in_their_ranges():
-    ranges = check_ranges({"placement": {"offset_m": 0.02}, "lighting": {"kelvin": [3000, 4000]}})
+    ranges = check_ranges({"placement": {"dx_m": [-0.01, 0.02], "dy_m": [-0.03, 0.0]},
+                           "lighting": {"kelvin": [3000, 4000]}})
     for seed in range(50):
         v = draw_variation(["placement", "lighting", "camera"], seed, ranges)
         dx, dy, yaw = v.placement
-        assert abs(dx) <= 0.02 and abs(dy) <= 0.02 and abs(yaw) <= math.pi
+        assert -0.01 <= dx <= 0.02 and -0.03 <= dy <= 0.0 and abs(yaw) <= math.pi
         assert 3000 <= v.light.kelvin <= 4000 and 0.2 <= v.light.diffuse <= 0.5
         assert math.isclose(np.linalg.norm(v.light.direction), 1.0, abs_tol=1e-5) and v.light.direction[2] > 0
         assert all(abs(d) <= 4.0 for d in v.head_offset_deg)
+
+
+@pytest.mark.parametrize("name, free", [("blue ball", True), ("yellow apple", True), ("white cube", True),
+                                        ("red car", False), ("pink tissues", False), ("small banana", False)])
+def test_a_long_toy_lies_front_first_and_a_round_or_square_one_any_way(name, free):
+    """The open hand spans a long toy's width, not its length: its yaw stays within
+    long_yaw_deg; a round or square one takes a full turn."""
+    yaws = np.array([math.degrees(draw_variation(["placement"], s, object_name=name).placement[2])
+                     for s in range(200)])
+    if free:
+        assert np.ptp(yaws) > 300
+    else:
+        assert np.abs(yaws).max() <= DEFAULT_RANGES["placement"]["long_yaw_deg"] + 1e-9
+        assert np.ptp(yaws) > DEFAULT_RANGES["placement"]["long_yaw_deg"]  # drawn, not fixed
 
 
 def test_warmer_light_is_redder():
@@ -67,7 +83,8 @@ def test_warmer_light_is_redder():
 @pytest.mark.parametrize("ranges, part", [
     ({"colour": {}}, "unknown knob 'colour'"),
     ({"placement": {"radius": 1}}, "placement.radius: unknown range"),
-    ({"placement": {"offset_m": 0.5}}, "placement.offset_m = 0.5"),
+    ({"placement": {"dx_m": [-0.5, 0.0]}}, "placement.dx_m = [-0.5, 0.0]"),
+    ({"placement": {"dy_m": 0.02}}, "placement.dy_m = 0.02: must be [low, high]"),
     ({"lighting": {"kelvin": [6000, 3000]}}, "lighting.kelvin"),
     ({"lighting": {"kelvin": 4000}}, "[low, high]"),
     ({"room": {"far_wall_m": [1.0, 2.0]}}, "room.far_wall_m = [1.0, 2.0]"),
@@ -155,13 +172,13 @@ def test_a_varied_corpus_records_its_values_and_verifies(tmp_path, capsys):
     assert verify_corpus(out)[0] == []
     capsys.readouterr()
     assert main(["info", str(out)]) == 0
-    assert "scene variation per sample: placement (offset_m 0.05" in capsys.readouterr().out
+    assert "scene variation per sample: placement (dx_m [-0.01, 0.02]" in capsys.readouterr().out
     manifest = json.loads((out / ACTION / str(SEED) / layout.MANIFEST_FILE).read_text())
     drawn = manifest["variation"]
     assert set(drawn) == {"placement", "lighting"}
     assert manifest["placement"]["yaw"] == pytest.approx(math.radians(drawn["placement"]["yaw_deg"]))
     settings = json.loads(layout.state_path(out, layout.SETTINGS_FILE).read_text())
-    assert settings["vary"] == ["placement", "lighting"] and settings["vary_ranges"]["placement"]["offset_m"] == 0.05
+    assert settings["vary"] == ["placement", "lighting"] and settings["vary_ranges"]["placement"]["dy_m"] == [-0.05, 0.05]
     assert sorted(settings["vary_ranges"]) == ["lighting", "placement"]  # only the varied knobs'
     # the visual features redone with other settings keep the variation settings
     assert main(["features", str(out), "--vgg-weights", "random", "--vgg-size", "40", "--quiet"]) == 0
@@ -175,12 +192,12 @@ def test_a_varied_corpus_records_its_values_and_verifies(tmp_path, capsys):
 @pytest.mark.parametrize("extra, part", [
     (["--vary", "colour"], "unknown --vary knob 'colour'"),
     (["--vary-config", "CONFIG"], "without --vary"),
-    (["--vary", "placement", "--vary-config", "CONFIG"], "placement.offset_m = 0.5"),
+    (["--vary", "placement", "--vary-config", "CONFIG"], "placement.dx_m = [-0.5, 0.0]"),
     (["--vary", "lighting", "--vary-config", "CONFIG"], "ranges for placement, which --vary does not name"),
 ])
 def test_bad_variation_input_is_one_error_line_and_writes_nothing(tmp_path, cli_error, extra, part):
     config = tmp_path / "ranges.toml"
-    config.write_text("[placement]\noffset_m = 0.5\n")
+    config.write_text("[placement]\ndx_m = [-0.5, 0.0]\n")
     out = tmp_path / "corpus"
     line = cli_error(["run", "--out", str(out), *TINY_VARIED, *[str(config) if a == "CONFIG" else a for a in extra]])
     assert part in line

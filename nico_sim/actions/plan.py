@@ -1,6 +1,8 @@
 """From an action's key poses (``actions.toml``) to a smooth, speed-limited arm trajectory.
 
-Key poses are placed relative to the object as it lies (its world-aligned bounding box),
+Key poses are placed relative to the object as it lies (its world-aligned bounding box;
+nearer the robot than the human's placement zone the reach passes over the object and the
+approach comes in closer: ``ObjectFrame.nearness``),
 varied per trial from a seed (offsets about 1 cm, durations about 10 %), solved by inverse
 kinematics, and joined by minimum-jerk motions: in joint space ("joint") or along a
 straight line of the hand ("line", inverse kinematics every centimetre). Durations are
@@ -19,6 +21,7 @@ import numpy as np
 from ..action_names import ACTIONS
 from ..kinematics import arm_kinematics
 from ..objects.catalog import GRASP_PALM_CLEARANCE
+from ..objects.spawn import POSITION_CLIP
 from ..urdf_builder import MARKED_SPOT_XY
 
 SCRIPT_PATH = Path(__file__).with_name("actions.toml")
@@ -31,6 +34,9 @@ HAND_FORWARD = (1.0, 0.0, 0.0)  # fingers point away from the robot
 HAND_DOWN = (0.0, 0.0, -1.0)  # palm vertical, index fingers on the outside
 GRASP_HEIGHT = (0.027, 0.033)  # grasp point height above the table, clipped to this range
 FIST_CLEARANCE = 0.004  # grasp point behind the object's rear surface for a push
+APPROACH_PHASES = ("reach", "approach")  # the grasp's key poses before the hand meets the object
+REACH_CLEARANCE = 0.03  # m above an object's top for a reach that would sweep through it
+NEAR_MARGIN = 0.001  # m: an object at the zone's near edge (a clipped placement) is not nearer
 
 
 class UnknownActionError(ValueError):
@@ -98,6 +104,15 @@ class ObjectFrame:
     @property
     def center(self) -> np.ndarray:
         return (self.lo + self.hi) / 2
+
+    @property
+    def nearness(self) -> float:
+        """How much nearer the robot than the human's placement zone its centre lies (m, >= 0).
+        There the hand's sweep from home would cross a tall object, so the reach rises above
+        its top first; and the hand cannot come from behind it as far back as at the spot
+        without turning (40 degrees at 4.5 cm nearer), so the approach keeps the distance from
+        the spot it has at the zone's edge. Zero for every unvaried placement."""
+        return max(0.0, MARKED_SPOT_XY[0] - POSITION_CLIP - NEAR_MARGIN - float(self.center[0]))
 
     def anchor(self, name: str) -> np.ndarray:
         c, half = self.center, (self.hi - self.lo) / 2
@@ -176,6 +191,14 @@ def _line_ik(kin, start: np.ndarray, q_start: np.ndarray, target: np.ndarray, fl
     return np.vstack(W), err
 
 
+def _over_line_ik(kin, start: np.ndarray, q_start: np.ndarray, target: np.ndarray, floor_z: float):
+    """Joint waypoints raising the hand straight up to the target's height, then on a line to it."""
+    via = np.array([start[0], start[1], max(start[2], target[2])])
+    W1, err1 = _line_ik(kin, start, q_start, via, floor_z)
+    W2, err2 = _line_ik(kin, via, W1[-1], target, floor_z)
+    return np.vstack([W1, W2[1:]]), max(err1, err2)
+
+
 def _walk_ik(kin, start: np.ndarray, q_start: np.ndarray, target: np.ndarray, floor_z: float):
     """Joint angles at ``target`` found by walking there from a solved pose (continuation)."""
     W, err = _line_ik(kin, start, q_start, target, floor_z)
@@ -216,10 +239,18 @@ def plan(action: str, obj: ObjectFrame, home_q: np.ndarray, seed: int) -> Trajec
             else:
                 W = np.vstack([q_prev, home_q])
         else:
-            target = obj.anchor(kp.anchor) + np.asarray(kp.offset) + jitter
+            offset = np.asarray(kp.offset, float)
+            if kp.anchor == "grasp" and kp.phase in APPROACH_PHASES and offset[0] < 0:
+                offset[0] = min(0.0, offset[0] + obj.nearness)
+            target = obj.anchor(kp.anchor) + offset + jitter
+            over = kp.phase == "reach" and obj.nearness > 0  # the sweep from home would cross the object
+            if over:
+                target[2] = max(target[2], float(obj.hi[2]) + REACH_CLEARANCE)
             if kp.path == "joint":  # a free move: solve by continuation from the canonical grasp
                 q_end, err = _walk_ik(kin, *_canonical_grasp(obj.table_z), target, floor_z=obj.table_z)
                 W = np.vstack([q_prev, q_end])
+            elif over:  # up first, then across above the object's top
+                W, err = _over_line_ik(kin, kin.fk(q_prev)[:3, 3], q_prev, target, obj.table_z)
             else:  # a straight line of the hand, solved every centimetre
                 W, err = _line_ik(kin, kin.fk(q_prev)[:3, 3], q_prev, target, floor_z=obj.table_z)
         # speed limit: a min-jerk move peaks at 1.875 x its mean speed (along the arc length)

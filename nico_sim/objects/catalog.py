@@ -93,6 +93,15 @@ class ObjectSpec:
         return max(0.0, self.half_extents[0] - GRASP_PALM_CLEARANCE)
 
     @property
+    def turns_freely(self) -> bool:
+        """Whether the hand takes the object at any yaw: a round or square footprint. A long
+        toy must lie front first, about as the hand meets it at the spot (measured in
+        docs/simulation.md: turned 20 degrees the tissues are too wide for the open hand,
+        turned round the cars and bananas are grasped off their rear)."""
+        hx, hy, _ = self.half_extents
+        return self.shape in ("sphere", "fruit") or (self.shape in ("box", "ellipsoid") and math.isclose(hx, hy))
+
+    @property
     def rolls(self) -> bool:
         """Balls roll freely and cars roll on their wheels."""
         return self.category in ("ball", "car")

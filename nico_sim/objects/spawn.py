@@ -16,7 +16,8 @@ import numpy as np
 from .builder import BuiltObject, build
 from .catalog import ObjectSpec, object_spec
 
-POSITION_SIGMA = 0.006  # m, per horizontal axis (clipped at 1.5 cm): "about 1 cm"
+POSITION_SIGMA = 0.006  # m, per horizontal axis (clipped at POSITION_CLIP): "about 1 cm"
+POSITION_CLIP = 0.015  # m
 YAW_SIGMA = math.radians(6.0)  # clipped at 15 degrees
 DROP_CLEARANCE = 0.0005
 SETTLE_STEPS = 120  # 0.5 s at 240 Hz
@@ -34,7 +35,7 @@ class Placement:
 def draw_placement(seed: int) -> Placement:
     """The seeded placement variation."""
     rng = np.random.default_rng(seed)
-    dx, dy = np.clip(rng.normal(0.0, POSITION_SIGMA, 2), -0.015, 0.015)
+    dx, dy = np.clip(rng.normal(0.0, POSITION_SIGMA, 2), -POSITION_CLIP, POSITION_CLIP)
     yaw = float(np.clip(rng.normal(0.0, YAW_SIGMA), -math.radians(15), math.radians(15)))
     return Placement(float(dx), float(dy), yaw)
 
