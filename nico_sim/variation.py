@@ -17,9 +17,9 @@ Knobs and their default ranges (``DEFAULT_RANGES``; a corpus may narrow or widen
   spot at grasp height, so an object put 3 cm beyond it is pushed less than 2 cm; put 1.5 cm
   nearer the robot the big die is pushed aside by the hand's sweep from home (every seed
   tried), and 2-3 cm nearer a banana, a car or the die are no longer pulled (the hand cannot
-  come from behind them without turning: 40 degrees at 4.5 cm); across the table the arm
-  reaches 5 cm either side; and the open hand spans a long toy's width, not its length
-  (turned 20 degrees the tissues no longer fit).
+  come from behind them without turning: 40 degrees at 4.5 cm); across the table 19 of the
+  27 misses in 360 episodes lay 2.7-5 cm to the side; and the open hand spans a long toy's
+  width, not its length (turned 20 degrees the tissues no longer fit).
 - ``lighting``: the lamp's direction (azimuth uniform in +-``azimuth_deg`` around the fixed
   lamp's, elevation in ``elevation_deg``), its diffuse intensity and the ambient term
   (uniform in their ranges), and its colour temperature in kelvin (uniform, converted to
@@ -67,13 +67,14 @@ from .render.table_textures import TABLE_TEXTURES
 
 # where the arm does all four actions (measured: docs/simulation.md), and what may be asked
 PLACEMENT_NEAR, PLACEMENT_FAR = -0.01, 0.02  # m along x (away from the robot) from the marked spot
+PLACEMENT_SIDE = 0.025  # m either side (y)
 PLACEMENT_LONG_YAW = 10.0  # deg a long toy may be turned from front first
 PLACEMENT_LIMIT = 0.08  # m: the largest offset a range may ask for, on either axis
 
 KNOBS = ("placement", "lighting", "camera", "noise", "texture", "room", "distractors")
 
 DEFAULT_RANGES: dict[str, dict[str, object]] = {
-    "placement": {"dx_m": [PLACEMENT_NEAR, PLACEMENT_FAR], "dy_m": [-0.05, 0.05], "yaw_deg": 180.0,
+    "placement": {"dx_m": [PLACEMENT_NEAR, PLACEMENT_FAR], "dy_m": [-PLACEMENT_SIDE, PLACEMENT_SIDE], "yaw_deg": 180.0,
                   "long_yaw_deg": PLACEMENT_LONG_YAW},
     "lighting": {"azimuth_deg": 60.0, "elevation_deg": [35.0, 80.0], "diffuse": [0.2, 0.5],
                  "ambient": [0.45, 0.75], "kelvin": [2700.0, 6500.0]},
@@ -322,11 +323,11 @@ def add_mic_noise(audio: np.ndarray, dbfs: float, seed: int) -> np.ndarray:
 SCENE_VARIANTS: dict[str, SceneVariation] = {
     "A": SceneVariation(scene_variant="A"),
     "B": SceneVariation(light=Light((-0.55, 0.55, 0.63), kelvin_rgb(3000.0), 0.30, 0.55, 3000.0),
-                        head_offset_deg=(3.0, 0.0), placement_shift=(0.0, 0.03), scene_variant="B"),
+                        head_offset_deg=(3.0, 0.0), placement_shift=(0.0, 0.01), scene_variant="B"),
     "C": SceneVariation(light=Light((0.15, 0.0, 0.99), kelvin_rgb(6500.0), 0.45, 0.70, 6500.0),
-                        head_offset_deg=(0.0, -3.0), placement_shift=(0.005, -0.03), scene_variant="C"),
+                        head_offset_deg=(0.0, -3.0), placement_shift=(0.005, -0.01), scene_variant="C"),
     "D": SceneVariation(light=Light((0.35, -0.75, 0.56), kelvin_rgb(4200.0), 0.25, 0.50, 4200.0),
-                        head_offset_deg=(-3.0, 2.0), placement_shift=(-0.005, 0.015), scene_variant="D"),
+                        head_offset_deg=(-3.0, 2.0), placement_shift=(-0.005, 0.005), scene_variant="D"),
 }
 VARIANT_KNOBS = ("placement", "lighting", "camera")  # what the variants fix
 

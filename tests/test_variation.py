@@ -178,7 +178,8 @@ def test_a_varied_corpus_records_its_values_and_verifies(tmp_path, capsys):
     assert set(drawn) == {"placement", "lighting"}
     assert manifest["placement"]["yaw"] == pytest.approx(math.radians(drawn["placement"]["yaw_deg"]))
     settings = json.loads(layout.state_path(out, layout.SETTINGS_FILE).read_text())
-    assert settings["vary"] == ["placement", "lighting"] and settings["vary_ranges"]["placement"]["dy_m"] == [-0.05, 0.05]
+    assert settings["vary"] == ["placement", "lighting"]
+    assert settings["vary_ranges"]["placement"]["dy_m"] == [-0.025, 0.025]
     assert sorted(settings["vary_ranges"]) == ["lighting", "placement"]  # only the varied knobs'
     # the visual features redone with other settings keep the variation settings
     assert main(["features", str(out), "--vgg-weights", "random", "--vgg-size", "40", "--quiet"]) == 0
@@ -220,7 +221,8 @@ def test_scene_variants_record_one_trial_each_and_pack_their_names(tmp_path, cap
     assert sorted(by_trial) == [1, 2]  # --trials 1 in each of 2 variants
     assert by_trial[1]["variation"] == {"scene_variant": "A"}
     b = by_trial[2]["variation"]
-    assert b["scene_variant"] == "B" and b["placement_shift"] == {"dx_m": 0.0, "dy_m": 0.03}
+    assert b["scene_variant"] == "B"
+    assert b["placement_shift"] == dict(zip(("dx_m", "dy_m"), SCENE_VARIANTS["B"].placement_shift))
     assert by_trial[2]["camera"]["light"]["lightColor"] == list(SCENE_VARIANTS["B"].light.color)
     packed = load_packed(out)
     trial_of = {f"{m['action']}/{m['sample_number']}": m["trial"] for m in manifests.values()}
