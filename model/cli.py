@@ -14,7 +14,15 @@ from pathlib import Path
 from collect.corpus.synthetic import SYNTH_DEFAULTS, make_synthetic_corpus
 from collect.packed import CorpusError
 from collect.ray_engine import ENGINES, engine_error
-from model.config import DECODER_CONTEXTS, DECODER_FEEDBACKS, DECODER_STARTS, ModelConfig, TrainConfig, parse_modalities
+from model.config import (
+    DECODER_CONTEXTS,
+    DECODER_FEEDBACKS,
+    DECODER_STARTS,
+    SELECTIONS,
+    ModelConfig,
+    TrainConfig,
+    parse_modalities,
+)
 from model.ctrnn import VARIANTS
 from model.draws import draw_dir
 from model.errors import ModelError
@@ -33,7 +41,7 @@ TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConf
                   "decoder_feedback": ModelConfig.decoder_feedback,
                   "precision": "auto", "impl": ModelConfig.impl, "holdout": TrainConfig.holdout,
                   "restarts": TrainConfig.restarts, "input_noise": TrainConfig.input_noise,
-                  "context_noise": TrainConfig.context_noise}
+                  "context_noise": TrainConfig.context_noise, "select": TrainConfig.select}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -72,6 +80,10 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    help="re-initialisations of a split whose patience runs out below the stall line "
                    "(validation accuracy halfway between the verb and verb + colour ceilings), >= 0 "
                    f"(default {TrainConfig.restarts})")
+    p.add_argument("--select", choices=SELECTIONS, default=None,
+                   help="what early stopping keeps and waits on: loss (the paper's: the lowest "
+                   "validation loss) or accuracy (the highest validation phoneme accuracy) "
+                   f"(default {TrainConfig.select})")
     p.add_argument("--draws", type=int, default=1,
                    help="train the protocol this many times from other seeds (draw d: seeds "
                    "seed + d * splits ...), in OUT/draw_DD/; results over the draws and over the "
@@ -94,8 +106,9 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    f"before the first output (default {ModelConfig.decoder_start})")
     p.add_argument("--decoder-context", choices=DECODER_CONTEXTS, default=None,
                    help="initial: the cell assembly is the decoder's initial Csc state (the paper's); "
-                   "every-step: also heard by every decoder unit at every step "
-                   f"(default {ModelConfig.decoder_context})")
+                   "every-step: also heard by every decoder unit at every step; word-slot: word by "
+                   "word, each word hearing its slot's own projection, the state started afresh after "
+                   f"each separator (default {ModelConfig.decoder_context})")
     p.add_argument("--decoder-feedback", choices=DECODER_FEEDBACKS, default=None,
                    help="none: the decoder has zero input (the paper's); previous: its IO units hear "
                    "the symbol of the step before (the target's in training, its own when it speaks) "
@@ -202,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
 # and the tables alike (a new option is added here once)
 MODEL_FIELDS = ("input_norm", "decoder_start", "decoder_context", "decoder_feedback", "impl")
 PROTOCOL_FIELDS = ("splits", "seed", "epochs", "patience", "holdout", "restarts", "input_noise",
-                   "context_noise")
+                   "context_noise", "select")
 
 
 def _value(args, name: str, stored: dict | None):

@@ -32,12 +32,23 @@ DECODER_STARTS: tuple[str, ...] = ("lead", "reference", "zero-lead")
 # What the decoder hears of the cell assembly: "initial" (the paper's: its Csc units' initial
 # state only) or "every-step" (the default: also a learned projection of it added to every
 # unit's input at every step, initialised at zero, so training starts from the paper's model;
-# docs/results.md: +16 points on unseen pairs, +5 on the paper's split, no stalled split).
-DECODER_CONTEXTS: tuple[str, ...] = ("initial", "every-step")
+# docs/results.md: +16 points on unseen pairs, +5 on the paper's split, no stalled split)
+# or "word-slot" (the decoder speaks word by word: a learned projection of the cell assembly
+# per word slot, the label's k-th word, heard at every step of that word, and the decoder's
+# state started afresh after each word separator, the target's in training and its own when
+# it speaks; phonetic representation only): a word depends on the cell assembly and its slot,
+# not on the words said before it, so known words can be said in a new combination.
+DECODER_CONTEXTS: tuple[str, ...] = ("initial", "every-step", "word-slot")
 # What the decoder hears of its own output: "none" (the paper's: zero input) or "previous"
 # (the symbol of the step before on its IO units' inputs: the target's in training, its own
 # argmax when it speaks; phonetic representation only).
 DECODER_FEEDBACKS: tuple[str, ...] = ("none", "previous")
+# What early stopping watches on the validation part: "loss" (the paper's: the weights of the
+# lowest validation loss are kept) or "accuracy" (those of the highest validation phoneme
+# accuracy, ties to the lower loss). On held-out objects the loss is lowest after 20-40
+# epochs, while the accuracy still rises for 100 more: the model grows sure of the training
+# objects' words, and wrong words cost more loss than they cost accuracy.
+SELECTIONS: tuple[str, ...] = ("loss", "accuracy")
 
 
 def parse_modalities(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
@@ -113,6 +124,9 @@ class ModelConfig:
         if self.decoder_feedback not in DECODER_FEEDBACKS:
             raise ModelError(f"unknown decoder feedback {self.decoder_feedback!r}; allowed: "
                              f"{', '.join(DECODER_FEEDBACKS)}")
+        if self.decoder_context == "word-slot" and self.representation != "phonetic":
+            raise ModelError("--decoder-context word-slot needs the phonetic representation "
+                             "(it finds the words by the separator symbol)")
         if self.decoder_feedback != "none" and self.representation != "phonetic":
             raise ModelError("--decoder-feedback previous needs the phonetic representation "
                              "(it feeds back the symbol produced)")
@@ -123,6 +137,11 @@ class ModelConfig:
             raise ModelError(f"decoder_lead must be >= 0, got {self.decoder_lead}")
         if self.output_dim < 1 or self.output_steps < 1:
             raise ModelError("output_dim and output_steps must be positive")
+
+    @property
+    def hears_targets(self) -> bool:
+        """Whether the decoder hears the target's symbols in training (its own when it speaks)."""
+        return self.decoder_feedback != "none" or self.decoder_context == "word-slot"
 
     def encoder_sizes(self, modality: str) -> tuple[int, int, int]:
         return (STREAM_DIMS[modality],) + self.encoder_hidden
@@ -167,6 +186,7 @@ class TrainConfig:
     restarts: int = 2  # re-initialisations of a split that stalls (model.protocol.stall_line)
     input_noise: float = 0.0  # training-time jitter of the standardised inputs (model.noise)
     context_noise: float = 0.0  # training-time jitter of the cell assembly (model.noise)
+    select: str = "loss"  # SELECTIONS: what picks a split's kept weights and runs its patience
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
@@ -181,6 +201,8 @@ class TrainConfig:
         check_holdout(self.holdout)
         if self.restarts < 0:
             raise ModelError(f"--restarts must be at least 0, got {self.restarts}")
+        if self.select not in SELECTIONS:
+            raise ModelError(f"unknown selection {self.select!r}; allowed: {', '.join(SELECTIONS)}")
         for name in ("input_noise", "context_noise"):
             object.__setattr__(self, name, check_sigma(name.replace("_", "-"), getattr(self, name)))
         if self.learning_rate <= 0:

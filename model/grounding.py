@@ -19,7 +19,11 @@
 - beyond the paper: ``decoder_context="every-step"`` (the default) adds a learned projection
   of the cell assembly to every decoder unit's input at every step (zero at the start, so
   training starts from the paper's decoder), and ``decoder_feedback="previous"`` lets the
-  IO units hear the previous output symbol; both run the decoder as a plain autograd loop;
+  IO units hear the previous output symbol; ``decoder_context="word-slot"`` speaks word by
+  word: a projection of the cell assembly per word slot (``WORD_SLOTS``, the label's words)
+  drives every unit while that word is said, and after each word separator the decoder
+  starts afresh (state z0, activations 0) in the next slot; all three run the decoder as a
+  plain autograd loop;
 - input standardisation (``input_norm="standard"``, default): each member's streams are
   shifted and scaled per dimension by its training rows' statistics (buffers
   ``input_mean_<m>`` and ``input_scale_<m>``, set by :meth:`set_input_statistics`;
@@ -36,11 +40,15 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from collect.language import MAX_WORDS
 from model import native
 from model.config import ModelConfig
 from model.ctrnn import CTRNNStack
 from model.fused import native_available, recurrence
 from model.noise import NoiseDraw
+from model.targets import phonetic_coding
+
+WORD_SLOTS = MAX_WORDS  # a label's words: the action, then up to three of the object's name
 
 
 @dataclass
@@ -80,6 +88,9 @@ class GroundingModel(nn.Module):
                                   generators)
         if config.decoder_context == "every-step":  # zero: training starts from the paper's model
             self.context_W = nn.Parameter(torch.zeros(len(self.seeds), config.csc, self.decoder.n_units))
+        elif config.decoder_context == "word-slot":  # zero: a word starts hearing z0's Csc only
+            self.slot_W = nn.Parameter(torch.zeros(len(self.seeds), WORD_SLOTS, config.csc,
+                                                   self.decoder.n_units))
         for m in config.modalities:  # identity until set_input_statistics
             dim = config.encoder_sizes(m)[0]
             self.register_buffer(f"input_mean_{m}", torch.zeros(len(self.seeds), dim))
@@ -216,7 +227,7 @@ class GroundingModel(nn.Module):
         H = self.decoder.n_units
         lead = self.decoder_lead_steps
         z0 = torch.cat([csc_out.new_zeros(E, B, H - csc), csc_out], dim=-1)
-        if self.config.decoder_context == "every-step" or self.config.decoder_feedback != "none":
+        if self.config.decoder_context != "initial" or self.config.decoder_feedback != "none":
             Z = self._decode_loop(csc_out, z0, a, c, cb, V, lead, steps, teacher)
         elif self.config.decoder_start == "lead":
             Z = recurrence(None, None, cb, a, V, z0, steps=lead + steps, **self._kernel)
@@ -235,11 +246,20 @@ class GroundingModel(nn.Module):
         for the variants beyond the paper's: with ``decoder_context="every-step"`` each unit's
         input gains ``csc_out @ context_W`` at every step; with ``decoder_feedback="previous"``
         the IO units hear, from the second output on, the one-hot symbol of the output before
-        (``teacher``'s, else the decoder's own argmax). States [lead + steps, E, B, H], the
-        decoder start as above."""
+        (``teacher``'s, else the decoder's own argmax); with ``decoder_context="word-slot"`` an
+        output after a separator (``teacher``'s, else its own) starts the next word: the state
+        goes back to ``z0`` with zero activations and the drive to the next slot's projection.
+        States [lead + steps, E, B, H], the decoder start as above."""
         drive = cb[:, None, :]
         if self.config.decoder_context == "every-step":
             drive = drive + c[:, None, :] * torch.bmm(csc_out, self.context_W)
+        slotted = self.config.decoder_context == "word-slot"
+        if slotted:  # [E, B, slots, H]: each slot's drive
+            slot_drives = cb[:, None, None, :] + c[:, None, None, :] * torch.einsum(
+                "ebc,ekch->ebkh", csc_out, self.slot_W)
+            slot = torch.zeros(csc_out.shape[:2], dtype=torch.long)
+            drive = slot_drives[:, :, 0]
+        separator = phonetic_coding().separator
         feedback = self.config.decoder_feedback == "previous"
         D = self.config.output_dim
         gain = c[:, None, :D]
@@ -247,11 +267,21 @@ class GroundingModel(nn.Module):
         z = z0
         states = []
         for t in range(lead + steps):
+            k = t - lead  # the output step this is
+            fresh = None
+            if slotted and k >= 1:
+                said = teacher[:, :, k - 1] if teacher is not None else states[-1][..., :D].argmax(-1)
+                fresh = said == separator
+                slot = torch.clamp(slot + fresh.to(torch.long), max=WORD_SLOTS - 1)
+                drive = torch.gather(slot_drives, 2, slot[:, :, None, None].expand(
+                    -1, -1, 1, slot_drives.shape[-1]))[:, :, 0]
             if t == 0 and self.config.decoder_start != "lead":
                 z = a3 * z + drive  # y0 = 0: the first step hears no activation
             else:
-                z = a3 * z + drive + torch.bmm(torch.tanh(z), V)
-            k = t - lead  # the output step this is
+                z_next = a3 * z + drive + torch.bmm(torch.tanh(z), V)
+                if fresh is not None:  # a new word starts as the utterance did: z0, y0 = 0
+                    z_next = torch.where(fresh[..., None], a3 * z0 + drive, z_next)
+                z = z_next
             if feedback and k >= 1:
                 if teacher is not None:
                     prev = teacher[:, :, k - 1]

@@ -148,12 +148,12 @@ class _RunLog:
 class _State:
     """Early-stopping bookkeeping of every member."""
 
-    best_val: np.ndarray  # over all attempts: the kept weights'
+    best_val: np.ndarray  # over all attempts: the kept weights' selection score
     best_epoch: np.ndarray
     bad_epochs: np.ndarray  # since the current attempt's best
     stopped: np.ndarray
     history: dict
-    attempt_best_val: np.ndarray  # the current attempt's best validation loss
+    attempt_best_val: np.ndarray  # the current attempt's best selection score
     attempt_best_acc: np.ndarray  # and its validation phoneme accuracy
     restarts: np.ndarray
 
@@ -258,7 +258,8 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
             val_acc = np.full(len(seeds), np.nan)
             for i, e in enumerate(members):
                 val_loss[e], val_acc[e] = val[i]["loss"], val[i]["symbol_accuracy"]
-            _early_stopping(state, epoch, val_loss, val_acc, members, model, best, patience, restart)
+            _early_stopping(state, epoch, val_loss, val_acc, members, model, best, patience, restart,
+                            config.select)
             state.history["train_loss"].append(train_loss.tolist())
             state.history["val_loss"].append(val_loss.tolist())
             state.history["val_accuracy"].append(val_acc.tolist())
@@ -288,21 +289,31 @@ def _mean(values: np.ndarray) -> float:
     return float(finite.mean()) if finite.size else float("nan")
 
 
+def selection_score(select: str, val_loss: float, val_acc: float) -> float:
+    """What early stopping minimises (``model.config.SELECTIONS``): the validation loss, or
+    the validation phoneme accuracy negated (a loss below 1e6 only breaks its ties)."""
+    if select == "loss":
+        return float(val_loss)
+    return -float(val_acc) + 1e-9 * min(float(val_loss), 1e6)
+
+
 def _early_stopping(state: _State, epoch: int, val_loss: np.ndarray, val_acc: np.ndarray,
                     members: list[int], model: GroundingModel, best: dict, patience: int,
-                    restart=None) -> None:
-    """Keep each member's best weights; stop a member whose patience ran out, unless
-    ``restart(e, epoch)`` re-initialises it (a stalled split with restarts left)."""
+                    restart=None, select: str = "loss") -> None:
+    """Keep each member's best weights (by ``select``, see :func:`selection_score`); stop a
+    member whose patience ran out, unless ``restart(e, epoch)`` re-initialises it (a stalled
+    split with restarts left)."""
     improved, waiting = [], []
     for e in members:
         if not math.isfinite(val_loss[e]):
             state.stopped[e] = True  # diverged: keep its best weights
             continue
-        if val_loss[e] < state.best_val[e]:
-            state.best_val[e], state.best_epoch[e] = val_loss[e], epoch
+        score = selection_score(select, val_loss[e], val_acc[e])
+        if score < state.best_val[e]:
+            state.best_val[e], state.best_epoch[e] = score, epoch
             improved.append(e)
-        if val_loss[e] < state.attempt_best_val[e]:
-            state.attempt_best_val[e], state.attempt_best_acc[e] = val_loss[e], val_acc[e]
+        if score < state.attempt_best_val[e]:
+            state.attempt_best_val[e], state.attempt_best_acc[e] = score, val_acc[e]
             state.bad_epochs[e] = 0
         else:
             state.bad_epochs[e] += 1

@@ -91,3 +91,71 @@ def test_feedback_needs_the_phonetic_representation():
 
     with pytest.raises(ModelError, match="phonetic"):
         ModelConfig(representation="word", loss="mse", decoder_feedback="previous")
+
+
+# --------------------------------------------------------------------- word by word (word-slot)
+SIL = 39  # the phonetic inventory's word separator
+
+
+def _slot_model():
+    model = GroundingModel(ModelConfig(decoder_context="word-slot", impl="reference"), [6])
+    with torch.no_grad():
+        model.slot_W.normal_(0.0, 0.3, generator=torch.Generator().manual_seed(3))
+    return model
+
+
+def _words_teacher(*words: list[int]) -> torch.Tensor:
+    """One row per call: symbols of the words, separated by SIL, closed by '.'."""
+    symbols = [s for w in words for s in (*w, SIL)][:-1] + [40]
+    return torch.tensor(symbols)[None, None, :].expand(1, 3, -1).clone()
+
+
+def test_a_word_depends_on_its_slot_not_on_the_words_before_it():
+    model = _slot_model()
+    streams, lengths = _streams(model.config, 1)
+    first = _words_teacher([1, 2, 3], [4, 5], [6, 7, 8])
+    other = _words_teacher([9, 10, 11], [12, 13], [6, 7, 8])  # other verb and second word, same lengths
+    with torch.no_grad():
+        a = model(streams, lengths, first.shape[-1], teacher=first).io
+        b = model(streams, lengths, first.shape[-1], teacher=other).io
+    third = slice(7, first.shape[-1])  # outputs of the third word on (after the second SIL)
+    assert torch.allclose(a[:, :, third], b[:, :, third], atol=1e-6)
+    assert torch.equal(a[:, :, :4], b[:, :, :4])  # the first word hears no symbol before its SIL
+    shifted = _words_teacher([1, 2], [4, 5, 5], [6, 7, 8])  # the same words at other steps
+    with torch.no_grad():
+        c = model(streams, lengths, first.shape[-1], teacher=shifted).io
+    assert torch.allclose(a[:, :, 7:10], c[:, :, 7:10], atol=1e-6)  # word 3 starts at step 7 in both
+    assert not torch.allclose(a[:, :, 4:7], c[:, :, 4:7])  # word 2 starts a step later in c
+
+
+def test_each_slot_has_its_own_projection_of_the_cell_assembly():
+    model = _slot_model()
+    streams, lengths = _streams(model.config, 1)
+    teacher = _words_teacher([1, 2, 3], [4, 5], [6, 7, 8])
+    with torch.no_grad():
+        a = model(streams, lengths, teacher.shape[-1], teacher=teacher).io
+        model.slot_W[:, 2] += 0.5  # the third word's projection only
+        b = model(streams, lengths, teacher.shape[-1], teacher=teacher).io
+    assert torch.equal(a[:, :, :7], b[:, :, :7])  # the first two words do not hear slot 2
+    assert not torch.allclose(a[:, :, 7:], b[:, :, 7:])
+
+
+def test_a_slot_decoder_speaking_hears_its_own_separators():
+    model = _slot_model()
+    streams, lengths = _streams(model.config, 1)
+    with torch.no_grad():
+        model.decoder.b[:, SIL] += 0.05  # it says SIL at once, so every output starts a word
+        free = model(streams, lengths, 9).io
+        said = free.argmax(-1)
+        forced = model(streams, lengths, 9, teacher=said).io
+        unbroken = model(streams, lengths, 9, teacher=torch.zeros_like(said)).io
+    assert (said == SIL).any()
+    assert torch.allclose(free, forced, atol=1e-6)
+    assert not torch.allclose(free, unbroken)  # its own separators made it start new words
+
+
+def test_slots_need_the_phonetic_representation():
+    from model.errors import ModelError
+
+    with pytest.raises(ModelError, match="word-slot needs the phonetic"):
+        ModelConfig(representation="word", loss="mse", decoder_context="word-slot")

@@ -12,6 +12,7 @@ import torch
 from collect.corpus.synthetic import make_synthetic_corpus
 from collect.language import ACTIONS, EMIL_OBJECT_NAMES, label_text, label_words
 from collect.packed import load_packed, write_packed
+from model.checkpoint import load_state
 from model.config import ModelConfig, TrainConfig
 from model.errors import ModelError
 from model.grounding import GroundingModel
@@ -216,3 +217,27 @@ def test_a_run_with_restarts_resumes_to_the_same_result(corpus, tmp_path):
     resumed = train_run(stall_config(corpus), tmp_path / "resumed", resume=True, progress=False)
     assert resumed.restarts == straight.restarts and resumed.per_split == straight.per_split
     assert resumed.best_epochs == straight.best_epochs
+
+
+@pytest.mark.parametrize("select", ["loss", "accuracy"])
+def test_the_kept_weights_are_those_of_the_selected_validation_figure(corpus, tmp_path, select):
+    """--select loss keeps each split's epoch of lowest validation loss, --select accuracy
+    its epoch of highest validation phoneme accuracy (ties to the lower loss); both read the
+    validation part only, and the kept weights give the validation figure recorded then."""
+    config = stall_config(corpus, restarts=0, patience=4, select=select)
+    result = train_run(config, tmp_path / select, progress=False)
+    history = load_state(tmp_path / select / "history.pt")
+    loss, acc = history["val_loss"].numpy(), history["val_accuracy"].numpy()
+    for k, best in enumerate(result.best_epochs):
+        row = best - 1  # history row i is epoch i + 1
+        if select == "loss":
+            assert loss[row, k] == np.nanmin(loss[:, k])
+        else:
+            assert acc[row, k] == np.nanmax(acc[:, k])
+            assert loss[row, k] == np.nanmin(loss[acc[:, k] == acc[row, k], k])
+    assert json.loads((tmp_path / select / "config.json").read_text())["select"] == select
+
+
+def test_an_unknown_selection_is_one_clear_error(corpus):
+    with pytest.raises(ModelError, match="unknown selection 'recall'; allowed: loss, accuracy"):
+        stall_config(corpus, select="recall")
