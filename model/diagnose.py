@@ -11,7 +11,11 @@ split's training rows and judged on its test rows:
 - ``cell assembly``: the same probe of the decoder's initial Csc state;
 - ``decoder``: the run's own output, the word of that property produced entirely right at its
   position (the verb, the colour word, the noun, every object word), as ``model.metrics``
-  counts words.
+  counts words;
+- ``decoder, word slots``: the same words, each compared with the word the decoder said in
+  its slot (its k-th word, between separators), wherever it begins: "heavy green apple" said
+  for "light green apple" has the colour and the noun right, though a word of another length
+  before them moves them off their positions.
 
 Only test rows whose value occurs among the split's training rows count at every stage (a
 linear probe cannot name a class it never saw; a new object's *name* is such a class, its
@@ -37,7 +41,7 @@ from model.probe import pooled, probe_features
 from model.protocol import load_member
 from model.targets import target_sequences
 
-STAGES: tuple[str, ...] = ("inputs", "encoders", "cell assembly", "decoder")
+STAGES: tuple[str, ...] = ("inputs", "encoders", "cell assembly", "decoder", "decoder, word slots")
 PROPERTIES: tuple[str, ...] = ("action", "colour", "noun", "object")
 
 
@@ -59,9 +63,26 @@ def judged_rows(values: np.ndarray, train: np.ndarray, test: np.ndarray) -> tupl
     return fit, test[(values[test] != "") & np.isin(values[test], known)]
 
 
+def spoken_words(row: np.ndarray, separator: int, ignored: tuple[int, ...]) -> list[tuple[int, ...]]:
+    """The words of one symbol row: the symbols between separators, up to the first ignored
+    symbol (the utterance's end) or padding."""
+    words, current = [], []
+    for symbol in (int(s) for s in row):
+        if symbol < 0 or symbol in ignored:
+            break
+        if symbol == separator:
+            words.append(tuple(current))
+            current = []
+        else:
+            current.append(symbol)
+    return words + [tuple(current)] if current else words
+
+
 def decoder_hits(predicted: np.ndarray, target: np.ndarray, label_words: list[list[str]],
-                 colours: np.ndarray, separator: int | None, ignored: tuple[int, ...]) -> dict[str, np.ndarray]:
-    """Per row and property: the word (or words) produced entirely right at its position.
+                 colours: np.ndarray, separator: int | None, ignored: tuple[int, ...],
+                 by_slot: bool = False) -> dict[str, np.ndarray]:
+    """Per row and property: the word (or words) produced entirely right at its position, or
+    with ``by_slot`` the k-th word said equal to the target's k-th word (phonetic coding).
 
     ``label_words`` are the rows' label words; a row whose word count differs from its
     target's word spans (cannot happen with the project's codings) counts as wrong."""
@@ -71,7 +92,12 @@ def decoder_hits(predicted: np.ndarray, target: np.ndarray, label_words: list[li
         words = label_words[row]
         if len(spans) != len(words) or not spans:
             continue
-        right = [bool(np.all(predicted[row, a:b] == target[row, a:b])) for a, b in spans]
+        if by_slot:
+            said = spoken_words(predicted[row], separator, ignored)
+            right = [k < len(said) and said[k] == tuple(int(s) for s in target[row, a:b])
+                     for k, (a, b) in enumerate(spans)]
+        else:
+            right = [bool(np.all(predicted[row, a:b] == target[row, a:b])) for a, b in spans]
         hits["action"][row] = right[0]
         hits["noun"][row] = len(right) > 1 and right[-1]
         hits["object"][row] = len(right) > 1 and all(right[1:])
@@ -122,8 +148,10 @@ def diagnose_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
         train, test = np.asarray(split["train"]), np.asarray(split["test"])
         predicted = coding.predict(io[torch.from_numpy(test)]).numpy()
         target = targets[test][:, :predicted.shape[1]]
-        hits = decoder_hits(predicted, target, [words[i] for i in test], props["colour"][test],
-                            coding.separator, coding.ignored)
+        hit_sets = {by_slot: decoder_hits(predicted, target, [words[i] for i in test],
+                                          props["colour"][test], coding.separator, coding.ignored,
+                                          by_slot) for by_slot in (False, True)
+                    if not by_slot or coding.separator is not None}
         figures = {}
         for prop in PROPERTIES:
             y = props[prop]
@@ -134,7 +162,10 @@ def diagnose_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
                 for stage, x in (("inputs", inputs), ("encoders", contexts), ("cell assembly", assembly)):
                     accuracy, chance = probe_features(x, y, folds)
                     cell[stage] = 100.0 * accuracy
-                cell["decoder"] = 100.0 * float(hits[prop][np.isin(test, rows)].mean())
+                judged = np.isin(test, rows)
+                cell["decoder"] = 100.0 * float(hit_sets[False][prop][judged].mean())
+                if True in hit_sets:
+                    cell["decoder, word slots"] = 100.0 * float(hit_sets[True][prop][judged].mean())
                 cell["chance"] = 100.0 * chance  # the same folds at every stage
             figures[prop] = cell
         per_split.append(figures)

@@ -30,6 +30,22 @@ def test_decoder_hits_count_each_word_right_at_its_position():
     assert hits["object"].tolist() == [True, False, True]
 
 
+def test_word_slot_hits_compare_each_word_said_with_the_targets_word_in_that_slot():
+    # "lift light green apple" said as "lift heavy green apple": light = 3 4, heavy = 6 7 8
+    END = 9
+    target = np.array([[1, SEP, 3, 4, SEP, 5, SEP, 2, 2, END, -1, -1]])
+    predicted = np.array([[1, SEP, 6, 7, 8, SEP, 5, SEP, 2, 2, END, 5]])
+    words, colours = [["lift", "light", "green", "apple"]], np.array(["green"])
+    at_position = decoder_hits(predicted, target, words, colours, SEP, (END,))
+    by_slot = decoder_hits(predicted, target, words, colours, SEP, (END,), by_slot=True)
+    assert at_position["colour"].tolist() == [False] and at_position["noun"].tolist() == [False]
+    assert by_slot["action"].tolist() == [True]
+    assert by_slot["colour"].tolist() == [True] and by_slot["noun"].tolist() == [True]
+    assert by_slot["object"].tolist() == [False]  # "heavy" is not "light"
+    short = np.array([[1, SEP, 3, 4, END, 0, 0, 0, 0, 0, 0, 0]])  # stops after two words
+    assert not decoder_hits(short, target, words, colours, SEP, (END,), by_slot=True)["colour"][0]
+
+
 def test_only_test_values_seen_in_training_are_judged():
     values = np.array(["red", "blue", "", "red", "green", "blue", ""])
     fit, rows = judged_rows(values, np.array([0, 1, 2]), np.array([3, 4, 5, 6]))
@@ -59,7 +75,8 @@ def test_the_decoder_stage_is_the_runs_own_test_result(run, capsys):
         assert figures["action"]["decoder"] == pytest.approx(100.0 * results["per_split"][k]["verb_accuracy"])
         for prop, cell in figures.items():
             if cell["rows"]:
-                assert all(0.0 <= cell[s] <= 100.0 for s in ("inputs", "encoders", "cell assembly", "decoder"))
+                assert all(0.0 <= cell[s] <= 100.0 for s in ("inputs", "encoders", "cell assembly", "decoder",
+                                                             "decoder, word slots"))
     assert "| action |" in printed and "cell assembly" in printed
 
 
