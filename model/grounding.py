@@ -257,7 +257,7 @@ class GroundingModel(nn.Module):
         if slotted:  # [E, B, slots, H]: each slot's drive
             slot_drives = cb[:, None, None, :] + c[:, None, None, :] * torch.einsum(
                 "ebc,ekch->ebkh", csc_out, self.slot_W)
-            slot = torch.zeros(csc_out.shape[:2], dtype=torch.long)
+            slot = torch.zeros(csc_out.shape[:2], dtype=torch.long, device=csc_out.device)
             drive = slot_drives[:, :, 0]
         separator = phonetic_coding().separator
         feedback = self.config.decoder_feedback == "previous"

@@ -49,7 +49,7 @@ class EnsembleTrainer:
                 training: bool = False) -> GroundingOutput:
         """Forward of the ``members`` (all, or a subset sliced out of the stacked parameters);
         ``noise`` (training only) jitters inputs and cell assembly (``model.noise``);
-        ``training``: a decoder that hears its previous output hears the target's."""
+        ``training``: a decoder that hears its output (feedback, word slots) hears the target's."""
         steps = batch.targets.shape[-1]
         teacher = batch.targets if training and self.model.config.hears_targets else None
         if len(members) == self.n_members:
