@@ -148,10 +148,10 @@ def diagnose_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
         train, test = np.asarray(split["train"]), np.asarray(split["test"])
         predicted = coding.predict(io[torch.from_numpy(test)]).numpy()
         target = targets[test][:, :predicted.shape[1]]
-        hit_sets = {by_slot: decoder_hits(predicted, target, [words[i] for i in test],
-                                          props["colour"][test], coding.separator, coding.ignored,
-                                          by_slot) for by_slot in (False, True)
-                    if not by_slot or coding.separator is not None}
+        hit_args = (predicted, target, [words[i] for i in test], props["colour"][test],
+                    coding.separator, coding.ignored)
+        hits = decoder_hits(*hit_args)
+        slot_hits = decoder_hits(*hit_args, by_slot=True) if coding.separator is not None else None
         figures = {}
         for prop in PROPERTIES:
             y = props[prop]
@@ -163,9 +163,9 @@ def diagnose_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
                     accuracy, chance = probe_features(x, y, folds)
                     cell[stage] = 100.0 * accuracy
                 judged = np.isin(test, rows)
-                cell["decoder"] = 100.0 * float(hit_sets[False][prop][judged].mean())
-                if True in hit_sets:
-                    cell["decoder, word slots"] = 100.0 * float(hit_sets[True][prop][judged].mean())
+                cell["decoder"] = 100.0 * float(hits[prop][judged].mean())
+                if slot_hits is not None:
+                    cell["decoder, word slots"] = 100.0 * float(slot_hits[prop][judged].mean())
                 cell["chance"] = 100.0 * chance  # the same folds at every stage
             figures[prop] = cell
         per_split.append(figures)

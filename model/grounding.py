@@ -259,7 +259,7 @@ class GroundingModel(nn.Module):
                 "ebc,ekch->ebkh", csc_out, self.slot_W)
             slot = torch.zeros(csc_out.shape[:2], dtype=torch.long, device=csc_out.device)
             drive = slot_drives[:, :, 0]
-        separator = phonetic_coding().separator
+            separator = phonetic_coding().separator
         feedback = self.config.decoder_feedback == "previous"
         D = self.config.output_dim
         gain = c[:, None, :D]
