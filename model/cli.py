@@ -19,6 +19,7 @@ from model.config import (
     DECODER_FEEDBACKS,
     DECODER_STARTS,
     SELECTIONS,
+    WORD_ORDERS,
     ModelConfig,
     TrainConfig,
     parse_modalities,
@@ -39,6 +40,7 @@ TRAIN_DEFAULTS = {"model": ModelConfig.variant, "modalities": ",".join(ModelConf
                   "input_norm": ModelConfig.input_norm, "decoder_start": ModelConfig.decoder_start,
                   "decoder_context": ModelConfig.decoder_context,
                   "decoder_feedback": ModelConfig.decoder_feedback,
+                  "word_order": ModelConfig.word_order,
                   "precision": "auto", "impl": ModelConfig.impl, "holdout": TrainConfig.holdout,
                   "restarts": TrainConfig.restarts, "input_noise": TrainConfig.input_noise,
                   "context_noise": TrainConfig.context_noise, "select": TrainConfig.select}
@@ -113,6 +115,10 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    help="none: the decoder has zero input (the paper's); previous: its IO units hear "
                    "the symbol of the step before (the target's in training, its own when it speaks) "
                    f"(default {ModelConfig.decoder_feedback})")
+    p.add_argument("--word-order", choices=WORD_ORDERS, default=None,
+                   help="label: the decoder says the label's words in order; noun-first: the verb, "
+                   "then the object's words last to first (the noun always second), scored in the "
+                   f"label's order (phonetic only) (default {ModelConfig.word_order})")
     p.add_argument("--precision", choices=PRECISION_CHOICES, default=None,
                    help="fp32: float32 throughout; bf16: the recurrences' products with bfloat16 "
                    "operands (AMX tiles where the CPU has them), states and sums in float32; auto: "
@@ -213,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # the options that go into a ModelConfig / TrainConfig field of the same name, for `train`
 # and the tables alike (a new option is added here once)
-MODEL_FIELDS = ("input_norm", "decoder_start", "decoder_context", "decoder_feedback", "impl")
+MODEL_FIELDS = ("input_norm", "decoder_start", "decoder_context", "decoder_feedback", "word_order", "impl")
 PROTOCOL_FIELDS = ("splits", "seed", "epochs", "patience", "holdout", "restarts", "input_noise",
                    "context_noise", "select")
 

@@ -49,6 +49,11 @@ DECODER_FEEDBACKS: tuple[str, ...] = ("none", "previous")
 # epochs, while the accuracy still rises for 100 more: the model grows sure of the training
 # objects' words, and wrong words cost more loss than they cost accuracy.
 SELECTIONS: tuple[str, ...] = ("loss", "accuracy")
+# The order the decoder says a label's words in (model.targets.WORD_ORDERS): "label" (the
+# paper's) or "noun-first" (the verb, then the object's words last to first: the noun is
+# always the second word, so a word-slot decoder has one slot for nouns whatever the name's
+# length); scored in the label's order either way. Phonetic representation only.
+WORD_ORDERS: tuple[str, ...] = ("label", "noun-first")
 
 
 def parse_modalities(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
@@ -84,6 +89,7 @@ class ModelConfig:
     decoder_start: str = "zero-lead"  # the verb from the first output on (docs/results.md)
     decoder_context: str = "every-step"  # DECODER_CONTEXTS; a stored config without it: "initial"
     decoder_feedback: str = "none"  # DECODER_FEEDBACKS
+    word_order: str = "label"  # WORD_ORDERS
     input_norm: str = "standard"
     impl: str = "native"  # the C++ loop (model/native); "fused" where it cannot be built
     precision: str = "fp32"  # "bf16": the recurrences' products in bfloat16 (impl native only);
@@ -126,6 +132,11 @@ class ModelConfig:
                              f"{', '.join(DECODER_FEEDBACKS)}")
         if self.decoder_context == "word-slot" and self.representation != "phonetic":
             raise ModelError("--decoder-context word-slot needs the phonetic representation "
+                             "(it finds the words by the separator symbol)")
+        if self.word_order not in WORD_ORDERS:
+            raise ModelError(f"unknown word order {self.word_order!r}; allowed: {', '.join(WORD_ORDERS)}")
+        if self.word_order != "label" and self.representation != "phonetic":
+            raise ModelError(f"--word-order {self.word_order} needs the phonetic representation "
                              "(it finds the words by the separator symbol)")
         if self.decoder_feedback != "none" and self.representation != "phonetic":
             raise ModelError("--decoder-feedback previous needs the phonetic representation "

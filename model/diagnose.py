@@ -39,7 +39,7 @@ from model.errors import ModelError
 from model.metrics import mean_se, word_spans
 from model.probe import pooled, probe_features
 from model.protocol import load_member
-from model.targets import target_sequences
+from model.targets import reverse_object_words, target_sequences
 
 STAGES: tuple[str, ...] = ("inputs", "encoders", "cell assembly", "decoder", "decoder, word slots")
 PROPERTIES: tuple[str, ...] = ("action", "colour", "noun", "object")
@@ -80,9 +80,11 @@ def spoken_words(row: np.ndarray, separator: int, ignored: tuple[int, ...]) -> l
 
 def decoder_hits(predicted: np.ndarray, target: np.ndarray, label_words: list[list[str]],
                  colours: np.ndarray, separator: int | None, ignored: tuple[int, ...],
-                 by_slot: bool = False) -> dict[str, np.ndarray]:
+                 by_slot: bool = False, noun_first: bool = False) -> dict[str, np.ndarray]:
     """Per row and property: the word (or words) produced entirely right at its position, or
-    with ``by_slot`` the k-th word said equal to the target's k-th word (phonetic coding).
+    with ``by_slot`` the k-th word said equal to the target's k-th word (phonetic coding);
+    ``noun_first``: rows in the label's order from a decoder that said them noun first, their
+    slots counted in the order said.
 
     ``label_words`` are the rows' label words; a row whose word count differs from its
     target's word spans (cannot happen with the project's codings) counts as wrong."""
@@ -93,9 +95,14 @@ def decoder_hits(predicted: np.ndarray, target: np.ndarray, label_words: list[li
         if len(spans) != len(words) or not spans:
             continue
         if by_slot:
-            said = spoken_words(predicted[row], separator, ignored)
-            right = [k < len(said) and said[k] == tuple(int(s) for s in target[row, a:b])
-                     for k, (a, b) in enumerate(spans)]
+            wanted = [tuple(int(s) for s in target[row, a:b]) for a, b in spans]
+            if noun_first:  # in the order said, then back to the label's
+                said = spoken_words(reverse_object_words(predicted[row], separator, ignored), separator, ignored)
+                right = [k < len(said) and said[k] == w for k, w in enumerate(wanted[:1] + wanted[:0:-1])]
+                right = right[:1] + right[:0:-1]
+            else:
+                said = spoken_words(predicted[row], separator, ignored)
+                right = [k < len(said) and said[k] == w for k, w in enumerate(wanted)]
         else:
             right = [bool(np.all(predicted[row, a:b] == target[row, a:b])) for a, b in spans]
         hits["action"][row] = right[0]
@@ -151,7 +158,8 @@ def diagnose_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
         hit_args = (predicted, target, [words[i] for i in test], props["colour"][test],
                     coding.separator, coding.ignored)
         hits = decoder_hits(*hit_args)
-        slot_hits = decoder_hits(*hit_args, by_slot=True) if coding.separator is not None else None
+        slot_hits = (decoder_hits(*hit_args, by_slot=True, noun_first=coding.word_order == "noun-first")
+                     if coding.separator is not None else None)
         figures = {}
         for prop in PROPERTIES:
             y = props[prop]

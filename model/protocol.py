@@ -128,7 +128,7 @@ def prepare(config: TrainConfig) -> tuple[PackedSet, OutputCoding, np.ndarray, M
     """Load the corpus, build targets and fix the model's output size and length."""
     packed = load_packed(config.corpus, teacher=config.teacher)
     packed.require(config.model.modalities)
-    coding = make_coding(config.model.representation, packed, config.glove)
+    coding = make_coding(config.model.representation, packed, config.glove, config.model.word_order)
     targets = target_sequences(coding, packed)
     model_config = dataclasses.replace(config.model, output_dim=coding.output_dim,
                                        output_steps=int(targets.shape[1]))

@@ -16,6 +16,14 @@ coding:
 
 Losses average over the real target positions only (padding after a target's length is
 neither trained nor scored).
+
+Word order (phonetic only): ``label`` says the words as the label has them; ``noun-first``
+says the verb, then the object's words last to first ("lift die yellow big" for "lift big
+yellow die"), so the noun is always the second word said and a colour most often the third
+(a word-slot decoder then has one slot for nouns, one mostly for colours, whatever the
+name's length). The loss compares the output with the target in that spoken order, and
+:meth:`OutputCoding.predict` puts what was said back into the label's order, so every
+metric and prediction is in the label's order as before.
 """
 from __future__ import annotations
 
@@ -93,6 +101,7 @@ class OutputCoding:
     vectors: torch.Tensor | None = None  # [S, d] word codes (scaled), None for phonetic
     separator: int | None = None         # SIL index: word boundaries in phonetic sequences
     ignored: tuple[int, ...] = ()        # symbols that belong to no word (punctuation)
+    word_order: str = "label"            # model.config.WORD_ORDERS: the order words are said in
 
     @property
     def output_dim(self) -> int:
@@ -111,6 +120,7 @@ class OutputCoding:
     def loss_terms(self, io: torch.Tensor, target: torch.Tensor, row_weight: torch.Tensor,
                    kind: str) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-member summed loss and number of scored positions, each [E]."""
+        target = self.spoken(target)
         mask = (target >= 0).to(io.dtype) * row_weight[:, :, None]
         safe = target.clamp(min=0)
         if kind == "ce":
@@ -127,29 +137,60 @@ class OutputCoding:
         return (per * mask).sum((1, 2)), mask.sum((1, 2))
 
     def predict(self, io: torch.Tensor) -> torch.Tensor:
-        """Symbol indices [..., S] from IO states [..., S, D]: argmax or nearest word vector."""
+        """Symbol indices [..., S] from IO states [..., S, D]: argmax or nearest word vector, in
+        the label's word order."""
         if self.vectors is None:
-            return io.argmax(-1)
+            return self.spoken(io.argmax(-1))
         y = torch.tanh(io)
         distances = torch.cdist(y.reshape(-1, y.shape[-1]), self.vectors.to(y))
         return distances.argmin(-1).reshape(io.shape[:-1])
 
+    def spoken(self, sequences: torch.Tensor) -> torch.Tensor:
+        """Symbol sequences [..., S] between the label's word order and the spoken one (the
+        reordering is its own inverse): with ``noun-first`` the words after the first, up to
+        the first punctuation or padding, in reverse; the rest of the row unchanged."""
+        if self.word_order == "label":
+            return sequences
+        flat = sequences.reshape(-1, sequences.shape[-1]).cpu().numpy()
+        out = np.array([reverse_object_words(row, self.separator, self.ignored) for row in flat])
+        return torch.from_numpy(out.reshape(sequences.shape)).to(sequences.device)
+
     def to_dict(self) -> dict:
         return {"representation": self.representation, "symbols": list(self.symbols),
                 "vectors": None if self.vectors is None else self.vectors.tolist(),
-                "separator": self.separator, "ignored": list(self.ignored)}
+                "separator": self.separator, "ignored": list(self.ignored),
+                "word_order": self.word_order}
 
     @classmethod
     def from_dict(cls, data: dict) -> OutputCoding:
         vectors = None if data["vectors"] is None else torch.tensor(data["vectors"])
         return cls(data["representation"], list(data["symbols"]), vectors, data["separator"],
-                   tuple(data["ignored"]))
+                   tuple(data["ignored"]), data.get("word_order", "label"))
 
 
-def phonetic_coding() -> OutputCoding:
+def reverse_object_words(row: np.ndarray, separator: int, ignored: tuple[int, ...]) -> np.ndarray:
+    """``row`` with its words after the first in reverse order: the words are the runs
+    between separators before the first ignored symbol or padding (< 0); the rest stays."""
+    end = len(row)
+    for i, symbol in enumerate(row):
+        if symbol < 0 or symbol in ignored:
+            end = i
+            break
+    cuts = [i for i in range(end) if row[i] == separator]
+    if len(cuts) < 2:  # fewer than three words: nothing to reorder
+        return row.copy()
+    bounds = [-1, *cuts, end]
+    words = [row[bounds[k] + 1:bounds[k + 1]] for k in range(len(bounds) - 1)]
+    parts = [words[0]]
+    for word in reversed(words[1:]):
+        parts += [np.array([separator], dtype=row.dtype), word]
+    return np.concatenate([*parts, row[end:]])
+
+
+def phonetic_coding(word_order: str = "label") -> OutputCoding:
     inventory = list(PHONEME_INVENTORY)
     punctuation = tuple(i for i, p in enumerate(inventory) if not p[0].isalpha())
-    return OutputCoding("phonetic", inventory, None, inventory.index("SIL"), punctuation)
+    return OutputCoding("phonetic", inventory, None, inventory.index("SIL"), punctuation, word_order)
 
 
 def word_coding(vocabulary: list[str], glove_path: str | Path | None) -> OutputCoding:
@@ -163,9 +204,10 @@ def word_coding(vocabulary: list[str], glove_path: str | Path | None) -> OutputC
     return OutputCoding("word", list(vocabulary), vectors / scale)
 
 
-def make_coding(representation: str, packed: PackedSet, glove_path: str | Path | None) -> OutputCoding:
+def make_coding(representation: str, packed: PackedSet, glove_path: str | Path | None,
+                word_order: str = "label") -> OutputCoding:
     if representation == "phonetic":
-        return phonetic_coding()
+        return phonetic_coding(word_order)
     if representation == "word":
         return word_coding([str(w) for w in packed.vocabulary], glove_path)
     raise ModelError(f"unknown representation {representation!r}; allowed: phonetic, word")

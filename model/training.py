@@ -51,7 +51,7 @@ class EnsembleTrainer:
         ``noise`` (training only) jitters inputs and cell assembly (``model.noise``);
         ``training``: a decoder that hears its output (feedback, word slots) hears the target's."""
         steps = batch.targets.shape[-1]
-        teacher = batch.targets if training and self.model.config.hears_targets else None
+        teacher = self.coding.spoken(batch.targets) if training and self.model.config.hears_targets else None
         if len(members) == self.n_members:
             return self.model(batch.streams, batch.lengths, steps, noise=noise, teacher=teacher)
         idx = torch.tensor(members)

@@ -46,6 +46,19 @@ def test_word_slot_hits_compare_each_word_said_with_the_targets_word_in_that_slo
     assert not decoder_hits(short, target, words, colours, SEP, (END,), by_slot=True)["colour"][0]
 
 
+def test_noun_first_slots_count_in_the_order_said():
+    # "lift light green apple" said noun first as "lift apple green" (put back: "lift green apple")
+    END = 9
+    target = np.array([[1, SEP, 3, 4, SEP, 5, SEP, 2, 2, END, -1, -1]])
+    predicted = np.array([[1, SEP, 5, SEP, 2, 2, END, 0, 0, 0, 0, 0]])
+    words, colours = [["lift", "light", "green", "apple"]], np.array(["green"])
+    from_front = decoder_hits(predicted, target, words, colours, SEP, (END,), by_slot=True)
+    said_order = decoder_hits(predicted, target, words, colours, SEP, (END,), by_slot=True, noun_first=True)
+    assert not from_front["noun"][0] and not from_front["colour"][0]
+    assert said_order["action"][0] and said_order["noun"][0] and said_order["colour"][0]
+    assert not said_order["object"][0]  # "light" was not said
+
+
 def test_only_test_values_seen_in_training_are_judged():
     values = np.array(["red", "blue", "", "red", "green", "blue", ""])
     fit, rows = judged_rows(values, np.array([0, 1, 2]), np.array([3, 4, 5, 6]))
