@@ -5,6 +5,8 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
+# pytest-xdist processes for `make test` (see the test target)
+TEST_WORKERS ?= 2
 
 .PHONY: collect collect-small train train-quick figures lint test test-heavy bench clean
 
@@ -38,9 +40,13 @@ train-quick: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
+# the tests in TEST_WORKERS processes (a test file in one), then the Ray ones on their own
 test: $(STAMP)
-	@$(PY) -m pytest -q; rc=$$?; \
-	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests: failing"; exit 1; fi; exit $$rc
+	@$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not heavy and not ray"; rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests: failing"; exit 1; fi; \
+	[ $$rc -eq 0 ] || exit $$rc; \
+	$(PY) -m pytest -q -m "ray and not heavy"; rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no Ray tests: failing"; exit 1; fi; exit $$rc
 
 test-heavy: $(STAMP)
 	$(PY) -m pytest -q -m heavy

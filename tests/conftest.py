@@ -14,6 +14,15 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+def pytest_collection_modifyitems(config, items):
+    """The Ray files' tests get the ``ray`` mark: ``make test`` runs them after the rest, in one
+    process of their own (the rest runs in two pytest-xdist processes, a test file in one), so
+    a Ray cluster never shares the machine with another test."""
+    for item in items:
+        if item.path.stem.startswith("test_ray"):
+            item.add_marker(pytest.mark.ray)
+
+
 @pytest.fixture
 def world():
     w = World(seed=0)
