@@ -49,7 +49,7 @@ DECODER_FEEDBACKS: tuple[str, ...] = ("none", "previous")
 # epochs, while the accuracy still rises for 100 more: the model grows sure of the training
 # objects' words, and wrong words cost more loss than they cost accuracy.
 SELECTIONS: tuple[str, ...] = ("loss", "accuracy")
-# The order the decoder says a label's words in (model.targets.WORD_ORDERS): "label" (the
+# The order the decoder says a label's words in (OutputCoding.word_order): "label" (the
 # paper's) or "noun-first" (the verb, then the object's words last to first: the noun is
 # always the second word, so a word-slot decoder has one slot for nouns whatever the name's
 # length); scored in the label's order either way. Phonetic representation only.

@@ -171,12 +171,9 @@ class OutputCoding:
 def reverse_object_words(row: np.ndarray, separator: int, ignored: tuple[int, ...]) -> np.ndarray:
     """``row`` with its words after the first in reverse order: the words are the runs
     between separators before the first ignored symbol or padding (< 0); the rest stays."""
-    end = len(row)
-    for i, symbol in enumerate(row):
-        if symbol < 0 or symbol in ignored:
-            end = i
-            break
-    cuts = [i for i in range(end) if row[i] == separator]
+    stops = np.flatnonzero((row < 0) | np.isin(row, ignored))
+    end = int(stops[0]) if len(stops) else len(row)
+    cuts = np.flatnonzero(row[:end] == separator).tolist()
     if len(cuts) < 2:  # fewer than three words: nothing to reorder
         return row.copy()
     bounds = [-1, *cuts, end]
