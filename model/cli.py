@@ -110,7 +110,8 @@ def _protocol_options(p: argparse.ArgumentParser) -> None:
                    help="initial: the cell assembly is the decoder's initial Csc state (the paper's); "
                    "every-step: also heard by every decoder unit at every step; word-slot: word by "
                    "word, each word hearing its slot's own projection, the state started afresh after "
-                   f"each separator (default {ModelConfig.decoder_context})")
+                   "each separator (default: word-slot for the phonetic representation, "
+                   "every-step for the word one)")
     p.add_argument("--decoder-feedback", choices=DECODER_FEEDBACKS, default=None,
                    help="none: the decoder has zero input (the paper's); previous: its IO units hear "
                    "the symbol of the step before (the target's in training, its own when it speaks) "

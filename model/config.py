@@ -32,20 +32,22 @@ DECODER_STARTS: tuple[str, ...] = ("lead", "reference", "zero-lead")
 # What the decoder hears of the cell assembly: "initial" (the paper's: its Csc units' initial
 # state only) or "every-step" (the default: also a learned projection of it added to every
 # unit's input at every step, initialised at zero, so training starts from the paper's model;
-# docs/results.md: +16 points on unseen pairs, +5 on the paper's split, no stalled split)
-# or "word-slot" (the decoder speaks word by word: a learned projection of the cell assembly
+# docs/results.md: +16 points on unseen pairs, +5 on the paper's split, no stalled split;
+# the default of the word representation) or "word-slot" (the default of the phonetic one:
+# docs/results.md, at least as good under all three hold-outs; the decoder speaks word by word: a learned projection of the cell assembly
 # per word slot, the label's k-th word, heard at every step of that word, and the decoder's
 # state started afresh after each word separator, the target's in training and its own when
 # it speaks; phonetic representation only): a word depends on the cell assembly and its slot,
 # not on the words said before it, so known words can be said in a new combination.
 DECODER_CONTEXTS: tuple[str, ...] = ("initial", "every-step", "word-slot")
+DEFAULT_DECODER_CONTEXT: dict[str, str] = {"phonetic": "word-slot", "word": "every-step"}
 # What the decoder hears of its own output: "none" (the paper's: zero input) or "previous"
 # (the symbol of the step before on its IO units' inputs: the target's in training, its own
 # argmax when it speaks; phonetic representation only).
 DECODER_FEEDBACKS: tuple[str, ...] = ("none", "previous")
 # What early stopping watches on the validation part: "loss" (the paper's: the weights of the
-# lowest validation loss are kept) or "accuracy" (those of the highest validation phoneme
-# accuracy, ties to the lower loss). On held-out objects the loss is lowest after 20-40
+# lowest validation loss are kept) or "accuracy" (the default: those of the highest validation
+# phoneme accuracy, ties to the lower loss). On held-out objects the loss is lowest after 20-40
 # epochs, while the accuracy still rises for 100 more: the model grows sure of the training
 # objects' words, and wrong words cost more loss than they cost accuracy.
 SELECTIONS: tuple[str, ...] = ("loss", "accuracy")
@@ -54,6 +56,14 @@ SELECTIONS: tuple[str, ...] = ("loss", "accuracy")
 # always the second word, so a word-slot decoder has one slot for nouns whatever the name's
 # length); scored in the label's order either way. Phonetic representation only.
 WORD_ORDERS: tuple[str, ...] = ("label", "noun-first")
+
+
+def context_for(representation: str, context: str) -> str:
+    """``context`` where ``representation`` can have it, else that representation's default
+    (a table's word rows get every-step where its phonetic rows speak by word slot)."""
+    if context == "word-slot" and representation != "phonetic":
+        return DEFAULT_DECODER_CONTEXT.get(representation, "every-step")
+    return context
 
 
 def parse_modalities(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
@@ -87,7 +97,8 @@ class ModelConfig:
     csc: int = 12
     decoder_lead: int = 1
     decoder_start: str = "zero-lead"  # the verb from the first output on (docs/results.md)
-    decoder_context: str = "every-step"  # DECODER_CONTEXTS; a stored config without it: "initial"
+    decoder_context: str | None = None  # DECODER_CONTEXTS; None: the representation's default
+    # (DEFAULT_DECODER_CONTEXT); a stored config without it: "initial"
     decoder_feedback: str = "none"  # DECODER_FEEDBACKS
     word_order: str = "label"  # WORD_ORDERS
     input_norm: str = "standard"
@@ -97,6 +108,9 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "modalities", parse_modalities(self.modalities))
+        if self.decoder_context is None:
+            object.__setattr__(self, "decoder_context",
+                               DEFAULT_DECODER_CONTEXT.get(self.representation, "every-step"))
         for name in ("encoder_hidden", "decoder_hidden", "encoder_tau0", "decoder_tau0"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         self.validate()
@@ -197,7 +211,8 @@ class TrainConfig:
     restarts: int = 2  # re-initialisations of a split that stalls (model.protocol.stall_line)
     input_noise: float = 0.0  # training-time jitter of the standardised inputs (model.noise)
     context_noise: float = 0.0  # training-time jitter of the cell assembly (model.noise)
-    select: str = "loss"  # SELECTIONS: what picks a split's kept weights and runs its patience
+    select: str = "accuracy"  # SELECTIONS: what picks a split's kept weights and runs its patience;
+    # a stored run without it: "loss"
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
@@ -233,6 +248,7 @@ class TrainConfig:
     def from_dict(cls, data: dict) -> TrainConfig:
         data = dict(data)
         data.setdefault("restarts", 0)  # a run stored before restarts existed trains without them
+        data.setdefault("select", "loss")  # stored before the key existed: the paper's rule
         data["model"] = ModelConfig.from_dict(data.get("model", {}))
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)

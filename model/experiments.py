@@ -24,7 +24,7 @@ import torch
 from collect.packed import load_packed
 from model.ceilings import ceilings_line, label_ceilings
 from model.checkpoint import atomic_write_text
-from model.config import TrainConfig
+from model.config import TrainConfig, context_for
 from model.ctrnn import VARIANTS
 from model.draws import aggregate, draw_config, draw_dir, seen_label_percent
 from model.errors import ModelError
@@ -190,7 +190,8 @@ def run_table1(base: TrainConfig, out: str | Path, teacher: bool = False,
         for rep in representations:
             for variant in VARIANTS:
                 model = replace(base.model, variant=variant, representation=rep,
-                                loss="ce" if rep == "phonetic" else "mse")
+                                loss="ce" if rep == "phonetic" else "mse",
+                                decoder_context=context_for(rep, base.model.decoder_context))
                 config = replace(base, teacher=flag, model=model)
                 run_dir = out / f"{'teacher' if flag else 'original'}_{rep}_{variant}"
                 metric = "symbol_accuracy" if rep == "phonetic" else "word_accuracy"

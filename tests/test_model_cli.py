@@ -189,4 +189,6 @@ def test_word_representation_trains_with_a_glove_file(corpus, tmp_path, capsys):
                  "--no-progress"]) == 0
     coding = json.loads((run / "coding.json").read_text())
     assert coding["representation"] == "word" and len(coding["vectors"][0]) == 6
-    assert json.loads((run / "config.json").read_text())["model"]["loss"] == "mse"
+    model = json.loads((run / "config.json").read_text())["model"]
+    assert model["loss"] == "mse"
+    assert model["decoder_context"] == "every-step"  # word slots need the phonetic representation

@@ -159,3 +159,23 @@ def test_slots_need_the_phonetic_representation():
 
     with pytest.raises(ModelError, match="word-slot needs the phonetic"):
         ModelConfig(representation="word", loss="mse", decoder_context="word-slot")
+
+
+def test_the_defaults_speak_by_word_slot_and_keep_the_most_accurate_weights():
+    from model.config import TrainConfig
+
+    assert ModelConfig().decoder_context == "word-slot"
+    assert ModelConfig(representation="word", loss="mse").decoder_context == "every-step"
+    assert ModelConfig(decoder_context="initial").decoder_context == "initial"  # asked for, kept
+    assert TrainConfig(corpus="c").select == "accuracy"
+    stored = TrainConfig(corpus="c").to_dict()
+    del stored["select"]  # a run stored before the key existed was selected on loss
+    assert TrainConfig.from_dict(stored).select == "loss"
+
+
+def test_a_tables_word_rows_fall_back_from_word_slots():
+    from model.config import context_for
+
+    assert context_for("word", "word-slot") == "every-step"
+    assert context_for("phonetic", "word-slot") == "word-slot"
+    assert context_for("word", "initial") == "initial"
