@@ -7,17 +7,23 @@ seeds ``s + d n .. s + d n + n - 1`` (draw 0 is the single run), in ``OUT/draw_D
 
 The summary of a metric gives both spreads: over the draws (mean of the draws' means, the
 standard error of those means) and over all splits of all draws pooled (mean, standard
-error), with each draw's mean and the lowest split.
+error), with each draw's mean and the lowest split; and whether the draws differ more than
+their splits do: the standard error a draw's mean has from its splits alone (the spread of
+the splits within a draw) and a one-way analysis of variance of the splits grouped by draw.
+Draws whose means differ by a few of those standard errors are the same result: their test
+samples differ, not their training.
 """
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from model.checkpoint import atomic_write_text
 from model.config import TrainConfig
@@ -45,11 +51,33 @@ class MetricOverDraws:
     splits: tuple[float, float]
     per_draw: list[float]
     lowest_split: float
+    split_se: float = float("nan")  # a draw's mean's standard error from its splits alone
+    anova: tuple[float, float] = (float("nan"), float("nan"))  # (F, p) of the splits by draw
 
     def to_dict(self) -> dict:
         return {"over_draws": {"mean": self.draws[0], "se": self.draws[1]},
                 "over_splits": {"mean": self.splits[0], "se": self.splits[1]},
-                "per_draw": self.per_draw, "lowest_split": self.lowest_split}
+                "per_draw": self.per_draw, "lowest_split": self.lowest_split,
+                "draw_se_from_splits": self.split_se,
+                "draws_differ": {"F": self.anova[0], "p": self.anova[1]}}
+
+
+def between_draws(groups: list[list[float]]) -> tuple[float, tuple[float, float]]:
+    """How much the draws' means differ against their splits' spread: the standard error of
+    a draw's mean from the splits within draws (pooled variance over the mean split count)
+    and the one-way ANOVA (F, p) of the splits grouped by draw. NaN where it cannot be told:
+    fewer than two draws, a draw with fewer than two splits, or no spread within the draws."""
+    groups = [[v for v in g if not math.isnan(v)] for g in groups]
+    if len(groups) < 2 or min(len(g) for g in groups) < 2:
+        return float("nan"), (float("nan"), float("nan"))
+    within = float(np.mean([np.var(g, ddof=1) for g in groups]))
+    se = math.sqrt(within / np.mean([len(g) for g in groups]))
+    if within == 0.0:
+        return se, (float("nan"), float("nan"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = stats.f_oneway(*groups)
+    return se, (float(result.statistic), float(result.pvalue))
 
 
 def aggregate(results: list[RunResult]) -> dict[str, MetricOverDraws]:
@@ -58,11 +86,13 @@ def aggregate(results: list[RunResult]) -> dict[str, MetricOverDraws]:
         raise ModelError("no draws to aggregate")
     summary = {}
     for m in METRICS:
-        per_split = [100.0 * r[m] for result in results for r in result.per_split]
+        groups = [[100.0 * r[m] for r in result.per_split] for result in results]
+        per_split = [v for g in groups for v in g]
         per_draw = [result.summary[m][0] for result in results]
         finite = [v for v in per_split if not math.isnan(v)]
+        split_se, anova = between_draws(groups)
         summary[m] = MetricOverDraws(mean_se(per_draw), mean_se(per_split), per_draw,
-                                     min(finite) if finite else float("nan"))
+                                     min(finite) if finite else float("nan"), split_se, anova)
     return summary
 
 
@@ -90,11 +120,18 @@ def write_draws(out: Path, config: TrainConfig, results: list[RunResult]) -> Pat
 def summary_lines(results: list[RunResult]) -> list[str]:
     """What ``model train --draws N`` prints: per metric both spreads, then each draw's splits."""
     lines = []
-    for m, s in aggregate(results).items():
+    summary = aggregate(results)
+    for m, s in summary.items():
         lines.append(f"{m}: {s.draws[0]:.3f} ± {s.draws[1]:.3f} % over {len(results)} draws "
                      f"({s.splits[0]:.3f} ± {s.splits[1]:.3f} % over "
                      f"{sum(len(r.per_split) for r in results)} splits; draws "
                      f"{' '.join(f'{v:.1f}' for v in s.per_draw)}; lowest split {s.lowest_split:.1f})")
+    phoneme = summary["symbol_accuracy"]
+    if not math.isnan(phoneme.anova[1]):
+        lines.append(f"draws against their splits: a draw's mean has a standard error of "
+                     f"{phoneme.split_se:.1f} points from its splits alone; the draws differ "
+                     f"(one-way ANOVA of the splits by draw) F = {phoneme.anova[0]:.2f}, "
+                     f"p = {phoneme.anova[1]:.3f}")
     for d, r in enumerate(results):
         lines.append(f"draw {d}: phoneme accuracy per split "
                      + " ".join(f"{100 * s['symbol_accuracy']:.0f}" for s in r.per_split)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from model.config import TrainConfig
-from model.draws import aggregate, draw_config, draw_dir, summary_lines, write_draws
+from model.draws import aggregate, between_draws, draw_config, draw_dir, summary_lines, write_draws
 from model.errors import ModelError
 from model.protocol import METRICS, RunResult
 
@@ -54,6 +54,26 @@ def test_aggregate_gives_both_spreads_on_hand_made_results(tmp_path):
     assert "lowest split 60.0" in lines[0]
     with pytest.raises(ModelError, match="no draws"):
         aggregate([])
+
+
+def test_draws_are_told_apart_from_their_splits_on_hand_made_results(tmp_path):
+    # two draws, splits 80/90 and 60/70: between SS 400 (1 df), within SS 100 (2 df): F = 8
+    se, (f, p) = between_draws([[80.0, 90.0], [60.0, 70.0]])
+    assert f == pytest.approx(8.0)
+    assert se == pytest.approx(5.0)  # within variance 50, two splits a draw
+    assert 0.05 < p < 0.2  # a 20-point gap over two splits a draw is not yet a difference
+    _, (_, far) = between_draws([[80.0, 81.0, 80.5], [60.0, 61.0, 60.5]])
+    _, (same_f, same) = between_draws([[80.0, 90.0], [90.0, 80.0], [85.0, 85.0]])
+    assert far < 1e-4 and same_f == pytest.approx(0.0) and same == pytest.approx(1.0)
+    for degenerate in ([[80.0, 90.0]], [[80.0], [70.0]], [[80.0, 80.0], [70.0, 70.0]]):
+        assert math.isnan(between_draws(degenerate)[1][1])
+    draws = [run_result([0.8, 0.9], "a"), run_result([0.6, 0.7], "b")]
+    phoneme = aggregate(draws)["symbol_accuracy"]
+    assert phoneme.anova[0] == pytest.approx(8.0) and phoneme.split_se == pytest.approx(5.0)
+    data = json.loads(write_draws(tmp_path, TrainConfig(corpus="c", splits=2), draws).read_text())
+    assert data["summary_percent"]["symbol_accuracy"]["draws_differ"]["F"] == pytest.approx(8.0)
+    assert any(line.startswith("draws against their splits: a draw's mean has a standard error of 5.0")
+               and "F = 8.00" in line for line in summary_lines(draws))
 
 
 def test_cells_within_the_spread_between_draws_are_marked():
