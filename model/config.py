@@ -30,15 +30,16 @@ LOSSES: tuple[str, ...] = ("ce", "mse")
 # zero activations hold the context back one step more).
 DECODER_STARTS: tuple[str, ...] = ("lead", "reference", "zero-lead")
 # What the decoder hears of the cell assembly: "initial" (the paper's: its Csc units' initial
-# state only) or "every-step" (the default: also a learned projection of it added to every
-# unit's input at every step, initialised at zero, so training starts from the paper's model;
-# docs/results.md: +16 points on unseen pairs, +5 on the paper's split, no stalled split;
-# the default of the word representation) or "word-slot" (the default of the phonetic one:
-# docs/results.md, at least as good under all three hold-outs; the decoder speaks word by word: a learned projection of the cell assembly
-# per word slot, the label's k-th word, heard at every step of that word, and the decoder's
-# state started afresh after each word separator, the target's in training and its own when
-# it speaks; phonetic representation only): a word depends on the cell assembly and its slot,
-# not on the words said before it, so known words can be said in a new combination.
+# state only), "every-step" (the word representation's default: also a learned projection of
+# it added to every unit's input at every step, initialised at zero, so training starts from
+# the paper's model; docs/results.md: +16 points on unseen pairs, +5 on the paper's split, no
+# stalled split) or "word-slot" (the phonetic representation's default, at least as good under
+# all three hold-outs in docs/results.md: the decoder speaks word by word, a learned
+# projection of the cell assembly per word slot, the label's k-th word, heard at every step
+# of that word, and the decoder's state started afresh after each word separator, the
+# target's in training and its own when it speaks; phonetic representation only): a word
+# depends on the cell assembly and its slot, not on the words said before it, so known words
+# can be said in a new combination.
 DECODER_CONTEXTS: tuple[str, ...] = ("initial", "every-step", "word-slot")
 DEFAULT_DECODER_CONTEXT: dict[str, str] = {"phonetic": "word-slot", "word": "every-step"}
 # What the decoder hears of its own output: "none" (the paper's: zero input) or "previous"
