@@ -59,11 +59,16 @@ SELECTIONS: tuple[str, ...] = ("loss", "accuracy")
 WORD_ORDERS: tuple[str, ...] = ("label", "noun-first")
 
 
+def default_context(representation: str) -> str:
+    """The decoder context a ``representation`` trains with unless told otherwise."""
+    return DEFAULT_DECODER_CONTEXT.get(representation, "every-step")
+
+
 def context_for(representation: str, context: str) -> str:
     """``context`` where ``representation`` can have it, else that representation's default
     (a table's word rows get every-step where its phonetic rows speak by word slot)."""
     if context == "word-slot" and representation != "phonetic":
-        return DEFAULT_DECODER_CONTEXT.get(representation, "every-step")
+        return default_context(representation)
     return context
 
 
@@ -110,8 +115,7 @@ class ModelConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "modalities", parse_modalities(self.modalities))
         if self.decoder_context is None:
-            object.__setattr__(self, "decoder_context",
-                               DEFAULT_DECODER_CONTEXT.get(self.representation, "every-step"))
+            object.__setattr__(self, "decoder_context", default_context(self.representation))
         for name in ("encoder_hidden", "decoder_hidden", "encoder_tau0", "decoder_tau0"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         self.validate()
