@@ -3,9 +3,12 @@
 A cell holds the test accuracy of one protocol (mean over the splits ± standard error, or
 over the draws where each cell was trained several times): phoneme accuracy for the
 phonetic representation, word accuracy for word embeddings. Cells that were not run read
-``–``. With draws, a cell whose mean differs from the table's best by no more than the
-spread between draws (the range of the draws' means, the larger of the two cells') is
-marked ``≈``: the draws do not tell it from the best.
+``–``. A cell whose mean differs from the table's best by no more than the spread between
+draws is marked ``≈``: the draws do not tell it from the best. With draws that spread is the
+range of the draws' means (the larger of the two cells'); where a cell was trained once, it
+is two standard errors of the difference of the two means over their splits, since draws
+of one protocol differ by what their splits' test samples say (docs/results.md: the three
+draws of ``make train``'s protocol, one-way ANOVA of their splits p = 0.11).
 """
 from __future__ import annotations
 
@@ -16,8 +19,9 @@ from dataclasses import dataclass
 
 MISSING = "–"
 TIE = " ≈"
-TIE_NOTE = ("≈: within the spread between draws of the best cell (the range of the draws' means): "
-            "the draws do not tell the two apart.")
+TIE_NOTE = ("≈: within the spread between draws of the best cell (the range of the draws' means; "
+            "where a cell was trained once, two standard errors of the difference over the "
+            "splits): the draws do not tell the two apart.")
 
 
 def format_mean_se(mean: float, se: float, digits: int = 3) -> str:
@@ -41,16 +45,25 @@ class Cell:
     spread: float = float("nan")  # range of the draws' means; NaN for a single draw
 
 
+def tie_margin(best: Cell, other: Cell) -> float:
+    """How far ``other`` may lie below ``best`` and still be within the spread between draws:
+    the larger of the two cells' ranges of draw means, or, where either was trained once
+    (its spread NaN, its SE over its splits), at least two standard errors of the difference."""
+    spreads = [c.spread for c in (best, other) if not math.isnan(c.spread)]
+    if len(spreads) < 2:
+        spreads.append(2.0 * math.hypot(best.se, other.se))
+    return max(spreads)
+
+
 def within_spread(cells: dict) -> set:
     """Keys of the cells (other than the best) whose mean differs from the best cell's by no
-    more than the larger of the two cells' spreads between draws (none without draws)."""
+    more than :func:`tie_margin` of the two."""
     ran = {k: c for k, c in cells.items() if c is not None and not math.isnan(c.mean)}
     if not ran:
         return set()
     best_key = max(ran, key=lambda k: ran[k].mean)
     best = ran[best_key]
-    return {k for k, c in ran.items() if k != best_key
-            and best.mean - c.mean <= max(best.spread, c.spread)}
+    return {k for k, c in ran.items() if k != best_key and best.mean - c.mean <= tie_margin(best, c)}
 
 
 MODEL_ROWS: dict[str, str] = {"ctrnn": "Baseline CTRNNs", "mtrnn": "Optimized MTRNNs",

@@ -86,5 +86,11 @@ def test_cells_within_the_spread_between_draws_are_marked():
     assert within_spread(cells) == {(data, "sm,vi")}
     text = table2_markdown("c", cells)
     assert "78.000 ± 1.000 ≈" in text and "70.000 ± 1.000 |" in text and TIE_NOTE in text
+    # trained once: two SEs of the difference, 2 * sqrt(1 + 1) = 2.83 points
     single = {k: Cell("r", "x", c.mean, c.se, 10, c.metric) for k, c in cells.items()}
     assert within_spread(single) == set() and "≈" not in table2_markdown("c", single)
+    single[(data, "au,sm")] = Cell("r", "x", 79.5, 1.0, 10, "symbol_accuracy")  # 2.5 < 2.83
+    assert within_spread(single) == {(data, "au,sm")}
+    wide = {(data, "au,sm,vi"): Cell("r", "a", 82.0, 3.0, 10, "symbol_accuracy"),
+            (data, "vi"): Cell("r", "c", 75.0, 2.0, 10, "symbol_accuracy")}  # 7 < 2 * 3.61
+    assert within_spread(wide) == {(data, "vi")}

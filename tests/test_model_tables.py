@@ -32,7 +32,8 @@ def test_table2_blocks_and_csv():
              ("emil data", "vi"): Cell("emil data", "vi", 44.409, 1.097, 10, "symbol_accuracy")}
     lines = table2_markdown("emil", cells).splitlines()
     assert lines[2] == "| Sensory input | au + sm + vi | au + sm | au + vi | sm + vi |"
-    assert lines[4] == "| emil data | – | – | – | 44.252 ± 0.979 |"
+    # the paper's sm + vi and vi, one draw each: 0.16 points apart, within two SEs (2.9)
+    assert lines[4] == "| emil data | – | – | – | 44.252 ± 0.979 ≈ |"
     assert lines[6].startswith("| **Sensory input** | **au** | **sm** | **vi** |")
     assert lines[7].startswith("| emil data | – | – | 44.409 ± 1.097 |")
     rows = list(csv.DictReader(io.StringIO(cells_csv(list(cells.values())))))
