@@ -1,4 +1,4 @@
-"""Command line of the trainer: ``python -m model {train,table1,table2,generalisation,probe,evaluate,diagnose,figures,synth}``.
+"""Command line of the trainer: ``python -m model {train,table1,table2,generalisation,probe,evaluate,diagnose,lexicon,figures,synth}``.
 
 Bad input (missing corpus, unknown modality, a corpus lacking a modality, a malformed GloVe
 file, ...) prints one line on stderr and exits with code 2.
@@ -200,6 +200,13 @@ def build_parser() -> argparse.ArgumentParser:
     diagnose.add_argument("--out", default=None, help="the markdown table (default RUNDIR/diagnosis.md; "
                           "the figures per split beside it as diagnosis.json)")
 
+    lexicon = sub.add_parser("lexicon", help="finished runs' test rows read through the training "
+                             "vocabulary (each word the known word the decoder scores highest) "
+                             "beside the argmax reading; writes RUNDIR/lexicon.json")
+    lexicon.add_argument("run_dirs", nargs="+", help="finished phonetic run directories of `model train`")
+    lexicon.add_argument("--corpus", default=None, help="the runs' corpus, if it moved (default: the "
+                         "one in each config.json)")
+
     figures = sub.add_parser("figures", help="figures of a finished run")
     figures.add_argument("run_dir")
     figures.add_argument("--split", type=int, default=0, help="split to draw, >= 0 (default %(default)s)")
@@ -329,6 +336,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.command == "diagnose":
         return _diagnose(args)
+    if args.command == "lexicon":
+        return _lexicon(args)
     if args.command == "figures":
         from model.figures import make_figures
 
@@ -453,6 +462,17 @@ def _diagnose(args: argparse.Namespace) -> int:
     atomic_write_text(out.with_suffix(".json"), json.dumps(result, indent=2) + "\n")
     print(text, end="")
     print(f"written: {out} and {out.with_suffix('.json')}")
+    return 0
+
+
+def _lexicon(args: argparse.Namespace) -> int:
+    from model.lexicon import lexicon_lines, write_lexicon
+
+    for run_dir in args.run_dirs:
+        result = write_lexicon(run_dir, args.corpus)
+        print(f"{run_dir}:")
+        for line in lexicon_lines(result):
+            print(f"  {line}")
     return 0
 
 

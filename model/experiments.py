@@ -28,6 +28,7 @@ from model.config import TrainConfig, context_for
 from model.ctrnn import VARIANTS
 from model.draws import aggregate, draw_config, draw_dir, seen_label_percent
 from model.errors import ModelError
+from model.lexicon import lexicon_summary, stored_lexicon
 from model.protocol import RunResult, train_run
 from model.splits import HOLDOUTS
 from model.tables import (
@@ -252,17 +253,24 @@ def run_generalisation(base: TrainConfig, out: str | Path, progress: bool = True
                          engine, ray_address)
     rows = {key: result for (key, _, _), result in zip(plan, results)}
     ceilings = results[0].ceilings or label_ceilings(load_packed(base.corpus))
-    text = generalisation_markdown(Path(base.corpus).name, rows, ceilings)
+    lexicon = {key: lexicon_summary([stored_lexicon(run.run_dir) for run in result.draws])
+               for key, result in rows.items()}
+    text = generalisation_markdown(Path(base.corpus).name, rows, ceilings, lexicon)
     atomic_write_text(out / "generalisation.md", text)
     cells = [_cell(f"{h} / {combo}", m, r, m) for (h, combo), r in rows.items() for m in DETAIL_METRICS]
     atomic_write_text(out / "generalisation.csv", cells_csv(cells))
     return out / "generalisation.md"
 
 
+LEXICON_METRICS: tuple[str, ...] = ("symbol_accuracy", "object_accuracy", "exact_match")
+
+
 def generalisation_markdown(corpus: str, rows: dict[tuple[str, str], _CellResult],
-                            ceilings: dict[str, float]) -> str:
+                            ceilings: dict[str, float],
+                            lexicon: dict[tuple[str, str], dict[str, tuple[float, float]]] | None = None) -> str:
     """One row per (hold-out protocol, inputs): every metric over the draws, the seen-label
-    fraction and the lowest split; the label ceilings below."""
+    fraction and the lowest split; the label ceilings below; with ``lexicon`` (per row, the
+    lexicon reading's metrics: model.lexicon.lexicon_summary) a second table of them."""
     n = max(len(r.draws) for r in rows.values())
     lines = [f"Generalisation on {corpus}: the AMTRNN under each hold-out protocol, test "
              f"metrics (%) over {n} draw{'s' if n > 1 else ''} (mean ± SE of the draws' means"
@@ -275,4 +283,13 @@ def generalisation_markdown(corpus: str, rows: dict[tuple[str, str], _CellResult
         lowest = min(100.0 * s["symbol_accuracy"] for run in result.draws for s in run.per_split)
         lines.append(f"| {holdout} | {combo_name(combo)} | " + " | ".join(values)
                      + f" | {seen:.1f} | {lowest:.1f} |")
-    return "\n".join(lines + ["", ceilings_line(ceilings)]) + "\n"
+    lines += ["", ceilings_line(ceilings)]
+    if lexicon:
+        lines += ["", "Read through the training vocabulary (`model lexicon`: each word the known "
+                  "word the decoder scores highest), the same models:", "",
+                  "| hold-out | inputs | " + " | ".join(DETAIL_METRICS[m] for m in LEXICON_METRICS) + " |",
+                  "|---|---|" + "---|" * len(LEXICON_METRICS)]
+        for (holdout, combo), figures in lexicon.items():
+            lines.append(f"| {holdout} | {combo_name(combo)} | "
+                         + " | ".join(format_mean_se(*figures[m]) for m in LEXICON_METRICS) + " |")
+    return "\n".join(lines) + "\n"

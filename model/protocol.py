@@ -410,6 +410,11 @@ def _finish(run_dir: Path, config: TrainConfig, model_config: ModelConfig, model
     atomic_write_text(run_dir / "results.json", json.dumps(result.to_dict(), indent=2) + "\n")
     for m, (mean, se) in summary.items():
         log.write(f"test {m}: {mean:.3f} ± {se:.3f} % over {len(splits)} splits (epoch {epoch})")
+    if model_config.representation == "phonetic":
+        from model.lexicon import lexicon_lines, write_lexicon  # it reads the members saved above
+
+        for line in lexicon_lines(write_lexicon(run_dir)):
+            log.write(f"test, read {line}")
     log.write(f"test labels seen verbatim in training: {result.seen_label_percent:.1f} % "
               f"({config.holdout}); restarts per split: {' '.join(map(str, result.restarts))}")
     return result

@@ -200,12 +200,19 @@ def test_generalisation_table_rows_per_protocol_and_inputs(corpus, tmp_path, cap
     out = tmp_path / "g"
     assert main(["generalisation", "--corpus", str(corpus), "--splits", "1", "--epochs", "1",
                  "--holdouts", "sample,object", "--out", str(out), "--no-progress"]) == 0
-    text = (out / "generalisation.md").read_text()
+    text, lexicon_text = (out / "generalisation.md").read_text().split("Read through the training vocabulary")
     assert "over 2 draws" in text and "label ceilings" in text
-    rows = [line for line in text.splitlines() if line.startswith("| sample |") or line.startswith("| object |")]
-    assert [r.split(" | ")[1] for r in rows] == ["au + sm + vi", "vi", "au + sm"] * 2
-    assert all(r.split(" | ")[-2] == "0.0" for r in rows if r.startswith("| object |"))  # no label seen
+    for part in (text, lexicon_text):
+        rows = [line for line in part.splitlines() if line.startswith(("| sample |", "| object |"))]
+        assert [r.split(" | ")[1] for r in rows] == ["au + sm + vi", "vi", "au + sm"] * 2
+    rows = [line for line in text.splitlines() if line.startswith("| object |")]
+    assert all(r.split(" | ")[-2] == "0.0" for r in rows)  # no label seen
     assert (out / "object_au+sm" / "draw_01" / "results.json").is_file()
+    # the lexicon table's phonemes: the mean of the two draws' lexicon readings
+    draws = [json.loads((out / "object_vi" / f"draw_0{k}" / "lexicon.json").read_text()) for k in (0, 1)]
+    mean = sum(d["summary_percent"]["lexicon"]["symbol_accuracy"][0] for d in draws) / 2
+    row = next(r for r in lexicon_text.splitlines() if r.startswith("| object | vi |"))
+    assert row.split(" | ")[2].startswith(f"{mean:.3f} ± ")
     assert main(["generalisation", "--corpus", str(corpus), "--holdouts", "pair,scene"]) == 2
     assert "unknown hold-out protocol 'scene' in --holdouts" in capsys.readouterr().err
 
