@@ -62,6 +62,21 @@ def tiny_corpus(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="session")
+def synthetic_run(tmp_path_factory):
+    """A finished phonetic run (2 splits, 6 epochs) on a 40-sample synthetic corpus, shared by
+    the diagnose and lexicon tests."""
+    from collect.corpus.synthetic import make_synthetic_corpus
+    from model.cli import main
+
+    root = tmp_path_factory.mktemp("synthetic_run")
+    corpus = make_synthetic_corpus(root / "corpus", 40, 0, max_len=60)
+    out = root / "run"
+    assert main(["train", "--corpus", str(corpus), "--splits", "2", "--epochs", "6", "--out", str(out),
+                 "--no-progress", "--threads", "1"]) == 0
+    return out
+
+
 @pytest.fixture
 def cli_error(capsys):
     """Run `python -m collect ARGV` expecting exit code 2 and one `error:` line on stderr; returns the line."""

@@ -6,7 +6,6 @@ import json
 import numpy as np
 import pytest
 
-from collect.corpus.synthetic import make_synthetic_corpus
 from model.cli import main
 from model.diagnose import decoder_hits, judged_rows
 
@@ -66,13 +65,8 @@ def test_only_test_values_seen_in_training_are_judged():
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    root = tmp_path_factory.mktemp("diagnose")
-    corpus = make_synthetic_corpus(root / "corpus", 40, 0, max_len=60)
-    out = root / "run"
-    assert main(["train", "--corpus", str(corpus), "--splits", "2", "--epochs", "6", "--out", str(out),
-                 "--no-progress", "--threads", "1"]) == 0
-    return out
+def run(synthetic_run):
+    return synthetic_run
 
 
 def test_the_decoder_stage_is_the_runs_own_test_result(run, capsys):

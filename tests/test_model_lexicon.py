@@ -6,7 +6,6 @@ import json
 import numpy as np
 import pytest
 
-from collect.corpus.synthetic import make_synthetic_corpus
 from model.cli import main
 from model.lexicon import Lexicon, choose_words, label_words, lexicon_predict, training_lexicon
 from model.targets import phonetic_coding, target_sequences
@@ -70,14 +69,10 @@ def test_each_word_is_scored_with_the_words_chosen_before_it():
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    root = tmp_path_factory.mktemp("lexicon")
-    corpus = make_synthetic_corpus(root / "corpus", 40, 0, max_len=60)
-    out = root / "run"
-    assert main(["train", "--corpus", str(corpus), "--splits", "2", "--epochs", "6", "--out", str(out),
-                 "--no-progress", "--threads", "1"]) == 0
-    assert (out / "lexicon.json").is_file() and "test, read lexicon" in (out / "train.log").read_text()
-    return out
+def run(synthetic_run):
+    assert (synthetic_run / "lexicon.json").is_file()
+    assert "test, read lexicon" in (synthetic_run / "train.log").read_text()
+    return synthetic_run
 
 
 def test_the_argmax_reading_is_the_runs_test_result_and_the_lexicon_says_only_training_words(run, capsys):
