@@ -105,6 +105,17 @@ def stall_line(packed: PackedSet, train_rows: np.ndarray) -> float:
     return 0.5 * (ceilings["verb"] + ceilings["verb + colour"])
 
 
+def line_reached(val_accuracy: list[list[float]], stall: list[float]) -> bool:
+    """Whether any split's validation accuracy (per epoch, per split; NaN where it did not
+    train) has reached its own stall line so far. A restart is worth its cost only then:
+    where no split of a run gets there (inputs without the object's senses, a CTRNN), the
+    line is beyond what the configuration can learn, not a plateau that a new start leaves."""
+    if not val_accuracy:
+        return False
+    acc = np.nan_to_num(np.asarray(val_accuracy, dtype=float), nan=-1.0)
+    return bool((acc >= np.asarray(stall)[None, :]).any())
+
+
 def make_splits(packed: PackedSet, config: TrainConfig) -> list[Split]:
     """Every split of a run, drawn under its hold-out protocol."""
     keys = SplitKeys.of(packed)
@@ -226,9 +237,14 @@ def train_run(config: TrainConfig, run_dir: str | Path, resume: bool = False,
     stall = [stall_line(packed, s.train) for s in splits]
 
     def restart(e: int, epoch: int) -> bool:
-        """Re-initialise member ``e`` if it stalled and has restarts left (validation only)."""
+        """Re-initialise member ``e`` if it stalled, has restarts left and some split of the
+        run has reached its stall line (validation only)."""
         acc = state.attempt_best_acc[e]
         if state.restarts[e] >= config.restarts or (math.isfinite(acc) and acc >= stall[e]):
+            return False
+        if not line_reached(state.history["val_accuracy"], stall):
+            log.write(f"split {e} stops below its stall line ({100 * acc:.1f} % < "
+                      f"{100 * stall[e]:.1f} %); no split has reached its line: not restarted")
             return False
         state.restarts[e] += 1
         seed = seeds[e] + RESTART_SEED_STRIDE * int(state.restarts[e])

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import json
 
 import numpy as np
@@ -12,6 +13,7 @@ import torch
 from collect.corpus.synthetic import make_synthetic_corpus
 from collect.language import ACTIONS, EMIL_OBJECT_NAMES, label_text, label_words
 from collect.packed import load_packed, write_packed
+from model import protocol
 from model.checkpoint import load_state
 from model.config import ModelConfig, TrainConfig
 from model.errors import ModelError
@@ -129,21 +131,45 @@ def test_restart_member_starts_it_as_a_fresh_model_and_leaves_the_others(corpus)
         assert not trainer.optimizer.square[name][1].any() and trainer.optimizer.square[name][0].any()
 
 
-def test_stalled_splits_restart_and_keep_their_best_weights(corpus, tmp_path):
-    result = train_run(stall_config(corpus), tmp_path / "run", progress=False)
+@pytest.fixture
+def one_line_reached(monkeypatch):
+    """Split 0's stall line at 0 (reached at once), split 1's at 1 (never): split 1 stalls on
+    a line that another split of its run has shown to be within reach."""
+    lines = itertools.cycle([0.0, 1.0])
+    monkeypatch.setattr(protocol, "stall_line", lambda packed, rows: next(lines))
+
+
+def test_stall_lines_lie_between_the_label_ceilings(corpus):
     packed = load_packed(corpus)
     lines = [stall_line(packed, s.train) for s in make_splits(packed, stall_config(corpus))]
     assert all(0.0 < line < 1.0 for line in lines)
-    assert sum(result.restarts) > 0 and max(result.restarts) <= 2
+
+
+def test_stalled_splits_restart_and_keep_their_best_weights(corpus, tmp_path, one_line_reached):
+    result = train_run(stall_config(corpus), tmp_path / "run", progress=False)
+    assert result.restarts[0] == 0 and result.restarts[1] == 2  # split 1 never reaches 100 %
     log = (tmp_path / "run" / "train.log").read_text()
     assert log.count("stalled (best validation accuracy") == sum(result.restarts)
     none = train_run(stall_config(corpus, restarts=0), tmp_path / "none", progress=False)
     assert none.restarts == [0, 0] and "stalled" not in (tmp_path / "none" / "train.log").read_text()
 
 
-def test_which_splits_restart_depends_on_validation_only(corpus, tmp_path):
+def test_no_split_restarts_where_no_split_reaches_its_stall_line(corpus, tmp_path, monkeypatch):
+    monkeypatch.setattr(protocol, "stall_line", lambda packed, rows: 1.0)
+    result = train_run(stall_config(corpus), tmp_path / "run", progress=False)
+    log = (tmp_path / "run" / "train.log").read_text()
+    assert result.restarts == [0, 0] and "stalled (best validation accuracy" not in log
+    assert log.count("no split has reached its line: not restarted") == 2
+    assert not protocol.line_reached([[0.5, np.nan], [0.7, 0.2]], [0.8, 0.3])
+    assert protocol.line_reached([[0.5, np.nan], [0.7, 0.3]], [0.8, 0.3])
+
+
+def test_which_splits_restart_depends_on_validation_only(corpus, tmp_path, monkeypatch):
     """Scrambling every test row (its perception and its label) leaves the restarts, the
-    validation losses and so the chosen weights as they were; only the test figures move."""
+    validation losses and so the chosen weights as they were; only the test figures move.
+    One split (its test rows are no other split's training rows), as if another split of
+    its run had reached the stall line."""
+    monkeypatch.setattr(protocol, "line_reached", lambda val_accuracy, stall: True)
     config = stall_config(corpus, splits=1)
     packed = load_packed(corpus)
     test = make_splits(packed, config)[0].test
@@ -217,7 +243,7 @@ def test_generalisation_table_rows_per_protocol_and_inputs(corpus, tmp_path, cap
     assert "unknown hold-out protocol 'scene' in --holdouts" in capsys.readouterr().err
 
 
-def test_a_run_with_restarts_resumes_to_the_same_result(corpus, tmp_path):
+def test_a_run_with_restarts_resumes_to_the_same_result(corpus, tmp_path, one_line_reached):
     straight = train_run(stall_config(corpus), tmp_path / "straight", progress=False)
     assert sum(straight.restarts) > 0
     train_run(stall_config(corpus, epochs=7), tmp_path / "resumed", progress=False)
