@@ -153,6 +153,8 @@ def lexicon_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
                          f"run's splits index (it has {packed.n_pairs})")
     per_split: list[dict[str, dict[str, float]]] = []
     targets = None
+    corpus_rows = TensorCorpus(packed, tuple(config.model.modalities),
+                               np.zeros((packed.n_pairs, 1), dtype=np.int64))
     for k, split in enumerate(splits):
         model, coding = load_member(run_dir, k)
         model.eval()
@@ -160,8 +162,6 @@ def lexicon_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
         test = np.asarray(split["test"])
         lexicon = training_lexicon(targets, np.asarray(split["train"]), coding)
         steps = int(model.config.output_steps)
-        corpus_rows = TensorCorpus(packed, tuple(model.config.modalities),
-                                   np.zeros((packed.n_pairs, 1), dtype=np.int64))
         index, weights = pad_rows([test])
         batch = corpus_rows.batch(index, weights)
         with torch.no_grad():
