@@ -368,6 +368,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"epochs run per split: {' '.join(map(str, result.epochs))} "
               f"(best at {' '.join(map(str, result.best_epochs))}; restarts "
               f"{' '.join(map(str, result.restarts))})")
+        if (Path(out) / "lexicon.json").is_file():  # a phonetic run: its lexicon reading
+            from model.lexicon import reading_figures
+
+            lexicon = json.loads((Path(out) / "lexicon.json").read_text())
+            print("read through the training vocabulary (model lexicon): "
+                  + reading_figures(lexicon, "lexicon"))
         print(ceilings_line(result.ceilings))
         print(f"holdout {result.holdout}: test labels seen verbatim in training "
               f"{result.seen_label_percent:.1f} %")

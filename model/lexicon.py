@@ -178,17 +178,20 @@ def lexicon_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
             "per_split": per_split, "summary_percent": summary}
 
 
+def reading_figures(result: dict, name: str) -> str:
+    """One reading's figures of a ``lexicon.json``: "phonemes 91.2 ± 1.0, verb ... % over N
+    splits (holdout)"."""
+    s = result["summary_percent"][name]
+    figures = ", ".join(f"{label} {s[m][0]:.1f}" + ("" if math.isnan(s[m][1]) else f" ± {s[m][1]:.1f}")
+                        for m, label in (("symbol_accuracy", "phonemes"), ("verb_accuracy", "verb"),
+                                         ("object_accuracy", "object words"),
+                                         ("exact_match", "exact match")))
+    return f"{figures} % over {result['splits']} splits ({result['holdout']})"
+
+
 def lexicon_lines(result: dict) -> list[str]:
-    """The two readouts' figures, one line each, for the terminal."""
-    lines = []
-    for name in READOUTS:
-        s = result["summary_percent"][name]
-        figures = ", ".join(f"{label} {s[m][0]:.1f}" + ("" if math.isnan(s[m][1]) else f" ± {s[m][1]:.1f}")
-                            for m, label in (("symbol_accuracy", "phonemes"), ("verb_accuracy", "verb"),
-                                             ("object_accuracy", "object words"),
-                                             ("exact_match", "exact match")))
-        lines.append(f"{name:8s} {figures} % over {result['splits']} splits ({result['holdout']})")
-    return lines
+    """The two readings' figures, one line each, for the terminal."""
+    return [f"{name:8s} {reading_figures(result, name)}" for name in READOUTS]
 
 
 def write_lexicon(run_dir: str | Path, corpus: str | Path | None = None) -> dict:

@@ -31,7 +31,11 @@ def test_train_resume_and_figures(corpus, tmp_path, capsys):
             "--out", str(run), "--no-progress", "--model", "mtrnn", "--modalities", "sm,vi",
             "--impl", "fused"]
     assert main(base + ["--epochs", "2"]) == 0
-    assert "symbol_accuracy:" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    lexicon = json.loads((run / "lexicon.json").read_text())["summary_percent"]["lexicon"]
+    assert "symbol_accuracy:" in out
+    assert (f"read through the training vocabulary (model lexicon): phonemes "
+            f"{lexicon['symbol_accuracy'][0]:.1f}") in out
     assert main(["train", "--corpus", str(corpus), "--out", str(run), "--resume",
                  "--epochs", "3", "--no-progress"]) == 0
     stored = json.loads((run / "config.json").read_text())
