@@ -25,21 +25,18 @@ decoder names them, which says what stops compositional naming.
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from collect.packed import PackedSet, load_packed
-from model.config import TrainConfig
+from collect.packed import PackedSet
 from model.data import TensorCorpus, pad_rows
-from model.errors import ModelError
 from model.metrics import mean_se, word_spans
 from model.probe import pooled, probe_features
-from model.protocol import load_member
-from model.targets import reverse_object_words, target_sequences
+from model.protocol import finished_run, load_member
+from model.targets import reverse_object_words, spoken_words, target_sequences
 
 STAGES: tuple[str, ...] = ("inputs", "encoders", "cell assembly", "decoder", "decoder, word slots")
 PROPERTIES: tuple[str, ...] = ("action", "colour", "noun", "object")
@@ -61,21 +58,6 @@ def judged_rows(values: np.ndarray, train: np.ndarray, test: np.ndarray) -> tupl
     fit = train[values[train] != ""]
     known = np.unique(values[fit])
     return fit, test[(values[test] != "") & np.isin(values[test], known)]
-
-
-def spoken_words(row: np.ndarray, separator: int, ignored: tuple[int, ...]) -> list[tuple[int, ...]]:
-    """The words of one symbol row: the symbols between separators, up to the first ignored
-    symbol (the utterance's end) or padding."""
-    words, current = [], []
-    for symbol in (int(s) for s in row):
-        if symbol < 0 or symbol in ignored:
-            break
-        if symbol == separator:
-            words.append(tuple(current))
-            current = []
-        else:
-            current.append(symbol)
-    return words + [tuple(current)] if current else words
 
 
 def decoder_hits(predicted: np.ndarray, target: np.ndarray, label_words: list[list[str]],
@@ -134,15 +116,8 @@ def diagnose_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
     """Per split and on average, each property's accuracy at each stage (see the module
     docstring); ``corpus`` defaults to the run's own (its splits index its rows)."""
     run_dir = Path(run_dir)
-    if not (run_dir / "results.json").is_file():
-        raise ModelError(f"{run_dir}: not a finished run (no results.json)")
-    config = TrainConfig.load(run_dir / "config.json")
+    config, packed, splits = finished_run(run_dir, corpus)
     corpus = Path(corpus or config.corpus)
-    packed = load_packed(corpus, teacher=config.teacher)
-    splits = json.loads((run_dir / "splits.json").read_text())
-    if any(max(max(s["train"]), max(s["test"])) >= packed.n_pairs for s in splits):
-        raise ModelError(f"--corpus {corpus}: its rows are not the ones the run's splits index "
-                         f"(it has {packed.n_pairs})")
     props = row_properties(packed)
     words = [str(x).split() for x in packed.labels]
     inputs = np.concatenate([pooled(packed, m) for m in config.model.modalities], axis=1)

@@ -26,15 +26,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from collect.packed import load_packed
 from model.checkpoint import atomic_write_text
-from model.config import TrainConfig
 from model.data import TensorCorpus, pad_rows
 from model.errors import ModelError
 from model.grounding import WORD_SLOTS, GroundingModel
 from model.metrics import evaluate, mean_se
-from model.protocol import METRICS, load_member
-from model.targets import OutputCoding, target_sequences
+from model.protocol import METRICS, finished_run, load_member
+from model.targets import OutputCoding, spoken_words, target_sequences
 
 READOUTS: tuple[str, ...] = ("argmax", "lexicon")
 END_SYMBOL = "."  # the phonetic labels' last symbol (model.targets.PHONEME_INVENTORY)
@@ -49,30 +47,12 @@ class Lexicon:
     end: int  # after the last word
 
 
-def label_words(row: np.ndarray, separator: int, ignored: tuple[int, ...]) -> list[tuple[int, ...]]:
-    """The words (phoneme tuples) of one target row: the runs between separators, up to the
-    first punctuation or padding."""
-    words, word = [], []
-    for symbol in row.tolist():
-        if symbol < 0 or symbol in ignored or symbol == separator:
-            if word:
-                words.append(tuple(word))
-            word = []
-            if symbol != separator:
-                break
-        else:
-            word.append(symbol)
-    if word:
-        words.append(tuple(word))
-    return words
-
-
 def training_lexicon(targets: np.ndarray, rows: np.ndarray, coding: OutputCoding) -> Lexicon:
     """Every word of the labels of ``rows`` (a split's training rows) of ``targets`` [N, S]."""
     if coding.representation != "phonetic" or coding.separator is None:
         raise ModelError("lexicon decoding reads phonemes; the word representation already "
                          "says only words of its vocabulary")
-    words = sorted({w for i in rows for w in label_words(targets[i], coding.separator, coding.ignored)})
+    words = sorted({w for i in rows for w in spoken_words(targets[i], coding.separator, coding.ignored)})
     return Lexicon(tuple(words), coding.separator, coding.symbols.index(END_SYMBOL))
 
 
@@ -140,17 +120,10 @@ def lexicon_run(run_dir: str | Path, corpus: str | Path | None = None) -> dict:
     """Every split's best model on its test rows, read by argmax and through its training
     lexicon: per split and mean ± SE (percent) of each metric (see the module docstring)."""
     run_dir = Path(run_dir)
-    if not (run_dir / "results.json").is_file():
-        raise ModelError(f"{run_dir}: not a finished run (no results.json)")
-    config = TrainConfig.load(run_dir / "config.json")
+    config, packed, splits = finished_run(run_dir, corpus)
     if config.model.representation != "phonetic":
         raise ModelError(f"{run_dir}: a {config.model.representation} run; lexicon decoding "
                          "reads phonemes (the word representation already says only known words)")
-    packed = load_packed(Path(corpus or config.corpus), teacher=config.teacher)
-    splits = json.loads((run_dir / "splits.json").read_text())
-    if any(max(max(s["train"]), max(s["test"])) >= packed.n_pairs for s in splits):
-        raise ModelError(f"--corpus {corpus or config.corpus}: its rows are not the ones the "
-                         f"run's splits index (it has {packed.n_pairs})")
     per_split: list[dict[str, dict[str, float]]] = []
     targets = None
     corpus_rows = TensorCorpus(packed, tuple(config.model.modalities),

@@ -436,6 +436,22 @@ def _finish(run_dir: Path, config: TrainConfig, model_config: ModelConfig, model
     return result
 
 
+def finished_run(run_dir: Path, corpus: str | Path | None = None) -> tuple[TrainConfig, PackedSet, list[dict]]:
+    """A finished run's config, the packed set its splits index (``corpus``, default the
+    run's own; its teacher set for a teacher run) and its splits; a ModelError where the run
+    has not finished or ``corpus`` has fewer rows than the splits index."""
+    if not (run_dir / "results.json").is_file():
+        raise ModelError(f"{run_dir}: not a finished run (no results.json)")
+    config = TrainConfig.load(run_dir / "config.json")
+    corpus = Path(corpus or config.corpus)
+    packed = load_packed(corpus, teacher=config.teacher)
+    splits = json.loads((run_dir / "splits.json").read_text())
+    if any(max(max(s["train"]), max(s["test"])) >= packed.n_pairs for s in splits):
+        raise ModelError(f"--corpus {corpus}: its rows are not the ones the run's splits index "
+                         f"(it has {packed.n_pairs})")
+    return config, packed, splits
+
+
 def load_member(run_dir: str | Path, split: int = 0) -> tuple[GroundingModel, OutputCoding]:
     """The best model of one split of a finished run, and the run's output coding."""
     run_dir = Path(run_dir)

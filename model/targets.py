@@ -184,6 +184,21 @@ def reverse_object_words(row: np.ndarray, separator: int, ignored: tuple[int, ..
     return np.concatenate([*parts, row[end:]])
 
 
+def spoken_words(row: np.ndarray, separator: int, ignored: tuple[int, ...]) -> list[tuple[int, ...]]:
+    """The words of one symbol row: the symbols between separators, up to the first ignored
+    symbol (the utterance's end) or padding."""
+    words, current = [], []
+    for symbol in (int(s) for s in row):
+        if symbol < 0 or symbol in ignored:
+            break
+        if symbol == separator:
+            words.append(tuple(current))
+            current = []
+        else:
+            current.append(symbol)
+    return words + [tuple(current)] if current else words
+
+
 def phonetic_coding(word_order: str = "label") -> OutputCoding:
     inventory = list(PHONEME_INVENTORY)
     punctuation = tuple(i for i, p in enumerate(inventory) if not p[0].isalpha())

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from model.cli import main
-from model.lexicon import Lexicon, choose_words, label_words, lexicon_predict, training_lexicon
-from model.targets import phonetic_coding, target_sequences
+from model.lexicon import Lexicon, choose_words, lexicon_predict, training_lexicon
+from model.targets import phonetic_coding, spoken_words, target_sequences
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 SEP, END, D, STEPS = 0, 9, 10, 8
@@ -30,7 +30,7 @@ def test_a_labels_words_are_the_runs_between_separators():
     coding = phonetic_coding()
     sep, end = coding.separator, coding.symbols.index(".")
     row = np.array([3, 4, sep, 5, end, -1, -1])
-    assert label_words(row, sep, coding.ignored) == [(3, 4), (5,)]
+    assert spoken_words(row, sep, coding.ignored) == [(3, 4), (5,)]
     targets = np.array([[3, 4, sep, 5, end, -1], [6, sep, 7, 8, end, -1]])
     lexicon = training_lexicon(targets, np.array([0]), coding)
     assert lexicon.words == ((3, 4), (5,)) and (6,) not in lexicon.words  # row 1 is not training
@@ -99,7 +99,7 @@ def test_the_argmax_reading_is_the_runs_test_result_and_the_lexicon_says_only_tr
     out = model(batch.streams, batch.lengths, int(model.config.output_steps))
     said = lexicon_predict(model, out.csc_out[:, :len(test)].detach(), lexicon, coding,
                            int(model.config.output_steps))
-    words = [w for row in said for w in label_words(row, coding.separator, coding.ignored)]
+    words = [w for row in said for w in spoken_words(row, coding.separator, coding.ignored)]
     assert words and set(words) <= set(lexicon.words)
 
 
