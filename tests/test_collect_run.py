@@ -12,6 +12,7 @@ import pytest
 from collect import layout
 from collect.cli import main
 from collect.corpus import sample_db
+from collect.corpus.info import corpus_info
 from collect.sample import features_file, synced_csv, video_file
 
 TINY = ["--objects", "big_yellow die", "--actions", "push,pull", "--trials", "1", "--resolution", "64x48",
@@ -179,3 +180,27 @@ def test_info_lists_counts_and_settings(one_worker, capsys):
     text = capsys.readouterr().out
     assert "2 samples" in text and "push 1" in text and "pull 1" in text
     assert "64x48" in text and "random:seed=0" in text and "packed/teacher.npz: 24 pairs" in text
+
+
+def test_info_sums_the_recording_time_of_the_samples_there(one_worker, tmp_path, capsys):
+    timings = sorted((one_worker / ".collect" / "timings").glob("*.json"))
+    walls = [json.loads(p.read_text())["wall_s"] for p in timings]
+    assert len(walls) == 2 and min(walls) > 0
+    info = corpus_info(one_worker)["recording"]
+    assert info["samples"] == 2
+    assert info["worker_hours"] * 3600 == pytest.approx(sum(walls))
+    assert sum(info["stage_share"].values()) == pytest.approx(1.0)
+    assert main(["info", str(one_worker)]) == 0
+    assert f"recording time: 2 samples timed, {sum(walls) / 3600:.2f} worker-hours" in capsys.readouterr().out
+    out = tmp_path / "corpus"  # a sample whose timing is gone is not counted, nor a timing without its sample
+    shutil.copytree(one_worker, out)
+    timings_copy = sorted((out / ".collect" / "timings").glob("*.json"))
+    timings_copy[0].unlink()
+    shutil.copy(timings_copy[1], timings_copy[1].with_name("push-999.json"))
+    info = corpus_info(out)["recording"]
+    assert info["samples"] == 1 and info["worker_hours"] * 3600 == pytest.approx(walls[1])
+    for p in (out / ".collect" / "timings").glob("*.json"):
+        p.unlink()
+    assert corpus_info(out)["recording"] is None
+    assert main(["info", str(out)]) == 0
+    assert "recording time" not in capsys.readouterr().out

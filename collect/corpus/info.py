@@ -20,6 +20,23 @@ def _folder_size(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
+def _recording_time(timings: list[dict]) -> dict | None:
+    """What recording the timed samples cost: each sample's wall time in its worker (the
+    episode, rendering, audio, writing and its fc6 features), summed and spread, the stages'
+    shares, and the largest worker's peak memory; None when no sample was timed."""
+    walls = [float(t["wall_s"]) for t in timings if "wall_s" in t]
+    if not walls:
+        return None
+    stages: Counter = Counter()
+    for t in timings:
+        stages.update({k: float(v) for k, v in (t.get("seconds") or {}).items()})
+    total = sum(stages.values())
+    return {"samples": len(walls), "worker_hours": sum(walls) / 3600.0, "mean_s": float(np.mean(walls)),
+            "p10_s": float(np.percentile(walls, 10)), "p90_s": float(np.percentile(walls, 90)),
+            "stage_share": {k: v / total for k, v in sorted(stages.items(), key=lambda kv: -kv[1])} if total else {},
+            "peak_rss_mb": max((float(t.get("peak_rss_mb", 0.0)) for t in timings), default=0.0)}
+
+
 def corpus_info(corpus: Path | str) -> dict:
     """A plain-data description of the corpus (see ``format_info``)."""
     corpus = check_corpus_dir(corpus)
@@ -29,6 +46,7 @@ def corpus_info(corpus: Path | str) -> dict:
     per_action, per_object, success = Counter(), Counter(), Counter()
     frames = []
     prints = Counter()
+    timings = []
     for d in layout.list_sample_dirs(corpus):
         try:
             m = sample_manifest.read_manifest(d)
@@ -40,6 +58,9 @@ def corpus_info(corpus: Path | str) -> dict:
             success[m["action"]] += 1
         frames.append(int(m.get("n_frames", 0)))
         prints[m.get("code_fingerprint", "unknown")] += 1
+        timing = layout.timing_path(corpus, m["action"], m["sample_number"])
+        if timing.is_file():
+            timings.append(json.loads(timing.read_text("utf-8")))
     packed = {}
     for variant, teacher in (("original", False), ("teacher", True)):
         path = packed_path(corpus, teacher)
@@ -63,6 +84,7 @@ def corpus_info(corpus: Path | str) -> dict:
         "packed": packed, "size_mb": _folder_size(corpus) / 1e6,
         "missing_samples": (manifest or {}).get("missing_samples", []),
         "code_fingerprints": dict(prints),
+        "recording": _recording_time(timings),
     }
 
 
@@ -98,6 +120,13 @@ def format_info(info: dict) -> str:
         f"{a} {n} (achieved {info['achieved'].get(a, 0)})" for a, n in info["per_action"].items()))
     lines.append(f"per object ({len(info['per_object'])}): " + ", ".join(
         f"{o} {n}" for o, n in info["per_object"].items()))
+    rec = info.get("recording")
+    if rec:
+        shares = ", ".join(f"{k.replace('_', ' ')} {100 * v:.0f} %" for k, v in rec["stage_share"].items())
+        lines.append(f"recording time: {rec['samples']} samples timed, {rec['worker_hours']:.2f} worker-hours "
+                     f"(a sample {rec['mean_s']:.1f} s on average in its worker, p10-p90 {rec['p10_s']:.1f}-"
+                     f"{rec['p90_s']:.1f} s, as loaded as the machine was; {shares}), peak memory "
+                     f"{rec['peak_rss_mb']:.0f} MB a worker")
     if info.get("missing_samples"):
         lines.append(f"MISSING (failed in the last run; run again to retry): {', '.join(info['missing_samples'])}")
     if info["vocabulary_size"]:
