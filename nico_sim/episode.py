@@ -103,7 +103,9 @@ def object_frame(world, obj: BuiltObject) -> ObjectFrame:
     boxes = [world.bc.getAABB(obj.body, link) for link in obj.links]
     lo = np.min([b[0] for b in boxes], axis=0)
     hi = np.max([b[1] for b in boxes], axis=0)
-    return ObjectFrame(lo, hi, float(world.marked_spot[2]))
+    spec = obj.spec
+    parts = tuple((np.array(b[0]), np.array(b[1])) for b in boxes) if spec.grasped_across_part else None
+    return ObjectFrame(lo, hi, float(world.marked_spot[2]), spec.grasp_height, parts)
 
 
 def varied_placement(variation: SceneVariation, placement_seed: int) -> Placement:

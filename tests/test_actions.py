@@ -187,3 +187,30 @@ def test_the_actions_succeed_at_the_ends_of_the_default_placement_range(name, ac
     with World(seed=0) as w:
         rec = run_episode(w, name, action, 1, variation=SceneVariation(placement=(dx, 0.0, 0.0)))
     assert rec.outcome.success, rec.outcome.reason
+
+
+def test_a_banana_is_grasped_across_its_tube_below_its_top():
+    """A banana curves sideways, so its tube under the hand lies off its bounding box's
+    middle: the grasp point is centred across the tube there, and low enough that the
+    fingers close below the tube's top rather than over it."""
+    from nico_sim.actions.plan import GRASP_HEIGHT
+
+    frame, _ = _plan_at("heavy banana", "lift", 0.0)
+    point = frame.anchor("grasp")
+    under = [(lo, hi) for lo, hi in frame.parts if lo[0] <= point[0] <= hi[0]]
+    assert under, "no part of the banana under the grasp point"
+    tube_middle = (min(lo[1] for lo, _ in under) + max(hi[1] for _, hi in under)) / 2
+    assert point[1] == pytest.approx(tube_middle, abs=1e-4)
+    assert abs(point[1] - frame.center[1]) > 0.002  # the box's middle is off the tube
+    top = frame.hi[2] - frame.table_z
+    assert point[2] - frame.table_z < min(top, GRASP_HEIGHT[0])
+
+
+def test_the_small_banana_is_lifted_and_the_seal_let_go():
+    """Taken across its tube and below its top, the small banana comes up in every trial
+    (taken by its box's middle at the other toys' height it slipped out in two of three);
+    the plush seal, put down, leaves the opened hand (it was carried off in one of three)."""
+    outcomes = {(name, seed): episode(name, "lift", seed).outcome
+                for name in ("small banana", "yellow seal") for seed in SEEDS}
+    failed = {k: o.reason for k, o in outcomes.items() if not o.success}
+    assert not failed, failed

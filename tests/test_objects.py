@@ -146,3 +146,22 @@ def test_the_objects_colour_shows_in_a_rendered_frame(name):
         want = np.asarray(spec.color) * 255
         # the object's own colour dominates its pixels (lighting scales it)
         assert np.corrcoef(mean, want)[0, 1] > 0.8 or np.abs(mean / mean.max() - want / want.max()).max() < 0.25
+
+
+def test_a_toy_that_turns_freely_fits_the_open_hand_at_every_yaw():
+    """A toy the placement may turn any way must fit between the open fingers and the thumb
+    however it lies: a square box across its corners too (the big die does not: it lies
+    front first like the long toys)."""
+    import math
+
+    from nico_sim.objects.catalog import HAND_FIT, catalog
+
+    free = [s for s in catalog().values() if s.turns_freely]
+    assert {"white cube", "small_yellow die", "blue ball"} <= {s.name for s in free}
+    assert "big_yellow die" not in {s.name for s in free}
+    for s in free:
+        hx, hy, _ = s.half_extents
+        for deg in range(0, 91, 5):
+            a = math.radians(deg)
+            across = 2 * (hx * abs(math.sin(a)) + hy * abs(math.cos(a))) if s.shape == "box" else 2 * hy
+            assert across <= HAND_FIT + 1e-9, (s.name, deg, across)

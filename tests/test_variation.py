@@ -61,10 +61,12 @@ def test_drawn_values_stay_in_their_ranges():
 
 
 @pytest.mark.parametrize("name, free", [("blue ball", True), ("yellow apple", True), ("white cube", True),
-                                        ("red car", False), ("pink tissues", False), ("small banana", False)])
+                                        ("red car", False), ("pink tissues", False), ("small banana", False),
+                                        ("big_yellow die", False)])
 def test_a_long_toy_lies_front_first_and_a_round_or_square_one_any_way(name, free):
     """The open hand spans a long toy's width, not its length: its yaw stays within
-    long_yaw_deg; a round or square one takes a full turn."""
+    long_yaw_deg; a round one, or a square one whose corners fit the open hand, takes a full
+    turn (the big die turned 45 degrees is 7.8 cm across, wider than the hand closes on)."""
     yaws = np.array([math.degrees(draw_variation(["placement"], s, object_name=name).placement[2])
                      for s in range(200)])
     if free:

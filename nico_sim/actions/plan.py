@@ -36,6 +36,7 @@ GRASP_HEIGHT = (0.027, 0.033)  # grasp point height above the table, clipped to 
 FIST_CLEARANCE = 0.004  # grasp point behind the object's rear surface for a push
 APPROACH_PHASES = ("reach", "approach")  # the grasp's key poses before the hand meets the object
 REACH_CLEARANCE = 0.03  # m above an object's top for a reach that would sweep through it
+PART_MARGIN = 0.005  # m: a part this near the grasp point's x counts as under the hand
 NEAR_MARGIN = 0.001  # m: an object at the zone's near edge (a clipped placement) is not nearer
 
 
@@ -95,11 +96,15 @@ def action_script(name: str) -> ActionScript:
 
 @dataclass(frozen=True)
 class ObjectFrame:
-    """Where the object lies: its world-aligned bounding box and the table height."""
+    """Where the object lies: its world-aligned bounding box and the table height, and how
+    its shape is grasped (``ObjectSpec.grasp_height``; ``parts``: the boxes of its links,
+    to centre the hand across the part it closes on)."""
 
     lo: np.ndarray
     hi: np.ndarray
     table_z: float
+    grasp_height: float | None = None
+    parts: tuple[tuple[np.ndarray, np.ndarray], ...] | None = None
 
     @property
     def center(self) -> np.ndarray:
@@ -116,12 +121,21 @@ class ObjectFrame:
 
     def anchor(self, name: str) -> np.ndarray:
         c, half = self.center, (self.hi - self.lo) / 2
-        z = self.table_z + float(np.clip(half[2], *GRASP_HEIGHT))
+        height = float(np.clip(half[2], *GRASP_HEIGHT)) if self.grasp_height is None else self.grasp_height
+        z = self.table_z + height
         if name == "grasp":
-            return np.array([c[0] - max(0.0, half[0] - GRASP_PALM_CLEARANCE), c[1], z])
+            x = c[0] - max(0.0, half[0] - GRASP_PALM_CLEARANCE)
+            return np.array([x, self._across(x, c[1]), z])
         if name == "rear":
             return np.array([self.lo[0] - FIST_CLEARANCE, c[1], z])
         raise ValueError(f"anchor {name!r} has no position relative to the object")
+
+    def _across(self, x: float, y: float) -> float:
+        """The middle across (y) of the parts the hand closes on at x; y without parts."""
+        spans = [(lo[1], hi[1]) for lo, hi in self.parts or () if lo[0] - PART_MARGIN <= x <= hi[0] + PART_MARGIN]
+        if not spans:
+            return y
+        return (min(a for a, _ in spans) + max(b for _, b in spans)) / 2
 
 
 @dataclass

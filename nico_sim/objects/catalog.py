@@ -32,6 +32,11 @@ EMIL_OBJECT_NAMES: tuple[str, ...] = (
 """The real EMIL recording's list of 32 objects (the simulation builds 30 of them)."""
 BANANA_ARC = 0.9  # radians a banana bends over its length
 GRASP_PALM_CLEARANCE = 0.024  # m: how far behind the hand's grasp point an object's rear may reach
+HAND_FIT = HAND_OPENING - 0.010  # m: the widest object the open hand closes on (5 mm each side)
+# A banana's body is a thin round tube that curves sideways: the fingers close on it below
+# its top (a 2.6 cm tube slips out of fingers closing at 2.7 cm), centred across the tube
+# where they close (docs/simulation.md, "What it does not do").
+BANANA_GRASP_HEIGHT = 0.021  # m above the table
 
 
 class UnknownObjectError(ValueError):
@@ -88,18 +93,34 @@ class ObjectSpec:
         return (d[0] / 2, d[1] / 2, d[2] / 2)
 
     @property
+    def grasp_height(self) -> float | None:
+        """The grasp point's height above the table (m), where the object's shape fixes it;
+        None: from its bounding box (``nico_sim.actions.plan.GRASP_HEIGHT``)."""
+        return BANANA_GRASP_HEIGHT if self.shape == "banana" else None
+
+    @property
+    def grasped_across_part(self) -> bool:
+        """Whether the hand centres across the part it closes on rather than across the whole
+        bounding box: a curved banana's tube lies off its box's middle."""
+        return self.shape == "banana"
+
+    @property
     def grasp_setback(self) -> float:
         """How far behind its centre the hand grasps the object (long objects by their rear part)."""
         return max(0.0, self.half_extents[0] - GRASP_PALM_CLEARANCE)
 
     @property
     def turns_freely(self) -> bool:
-        """Whether the hand takes the object at any yaw: a round or square footprint. A long
-        toy must lie front first, about as the hand meets it at the spot (measured in
+        """Whether the hand takes the object at any yaw: a round footprint, or a square one
+        whose diagonal fits the open hand as its width must (``validate``). A long toy, or a
+        square one too wide turned (the big die: 7.8 cm across its corners, 6.8 cm fit), must
+        lie front first, about as the hand meets it at the spot (measured in
         docs/simulation.md: turned 20 degrees the tissues are too wide for the open hand,
         turned round the cars and bananas are grasped off their rear)."""
         hx, hy, _ = self.half_extents
-        return self.shape in ("sphere", "fruit") or (self.shape in ("box", "ellipsoid") and math.isclose(hx, hy))
+        if self.shape in ("sphere", "fruit") or (self.shape == "ellipsoid" and math.isclose(hx, hy)):
+            return True
+        return self.shape == "box" and math.isclose(hx, hy) and 2 * math.hypot(hx, hy) <= HAND_FIT
 
     @property
     def rolls(self) -> bool:
@@ -155,7 +176,7 @@ def validate(spec: ObjectSpec) -> None:
     if len(words) > 3:
         bad(f"name has {len(words)} words; with the action a label may have at most 4")
     grasp_width = 2 * spec.half_extents[1]
-    if grasp_width > HAND_OPENING - 0.010:
+    if grasp_width > HAND_FIT:
         bad(f"width across the hand {grasp_width:.3f} m leaves under 5 mm each side of the hand's "
             f"{HAND_OPENING:.3f} m opening")
 
