@@ -1,12 +1,14 @@
 """The 30 EMIL objects: catalog facts, orderings, placement, physics that tells them apart."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from nico_sim.objects import UnknownObjectError, catalog, object_spec, spawn
 from nico_sim.objects.builder import contact_stiffness
-from nico_sim.objects.catalog import EMIL_OBJECT_NAMES, validate
+from nico_sim.objects.catalog import EMIL_OBJECT_NAMES, HAND_FIT, validate
 from nico_sim.objects.textures import texture_image
 from nico_sim.world import World
 
@@ -152,10 +154,6 @@ def test_a_toy_that_turns_freely_fits_the_open_hand_at_every_yaw():
     """A toy the placement may turn any way must fit between the open fingers and the thumb
     however it lies: a square box across its corners too (the big die does not: it lies
     front first like the long toys)."""
-    import math
-
-    from nico_sim.objects.catalog import HAND_FIT, catalog
-
     free = [s for s in catalog().values() if s.turns_freely]
     assert {"white cube", "small_yellow die", "blue ball"} <= {s.name for s in free}
     assert "big_yellow die" not in {s.name for s in free}
